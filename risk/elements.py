@@ -1,0 +1,213 @@
+"""Risk elements: the interface and the paper's six built-in elements (Sec. III.B, V.B).
+
+A risk element is any object with
+
+* ``name: str``,
+* ``category``: ``"locale"`` (reads only s_i), ``"action"`` (reads at most s_{i-2}, s_{i-1},
+  s_i) or ``"traverse"`` (reads the whole history s_0..s_i),
+* ``__call__(history) -> float``: ``history`` is an (i+1, dim) int array of states
+  s_0..s_i; the result is r_k(s_0..s_i) in [0, 1).
+
+The built-in elements are a physical feature (computed by :mod:`risk.features`) passed
+through a monotone risk curve (:mod:`risk.curves`). Besides ``__call__`` they offer the
+fast forms planners use:
+
+* locale: ``cell_risk()`` -> per-cell array of r_k, shape = grid shape;
+* action: ``move_pair_risk(moves)`` -> (C+1, C) array, r_k of a state reached by move
+  ``j`` after previous move ``p`` (row ``C`` = no previous move, i.e. state s_1);
+* traverse: ``initial(cell)``, ``advance(state, cell)``, ``value(state)`` and
+  ``key(state)`` (a hashable summary: two histories with equal key and equal current
+  state have equal future risk, which is what the exact planner merges on).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from .curves import DEFAULT_CURVES, LogisticCurve
+from .features import FEATURE_NAMES, FeatureContext, path_features, turn_angle
+from .tether import TetherState
+
+__all__ = [
+    "CATEGORIES",
+    "RiskElement",
+    "FeatureElement",
+    "LocaleFeatureElement",
+    "ActionFeatureElement",
+    "TraverseFeatureElement",
+    "paper_elements",
+    "check_element",
+    "check_history",
+]
+
+CATEGORIES = ("locale", "action", "traverse")
+
+
+@runtime_checkable
+class RiskElement(Protocol):
+    """What a risk element must offer (see the module docstring)."""
+
+    name: str
+    category: str
+
+    def __call__(self, history: np.ndarray) -> float: ...
+
+
+def check_element(element: Any) -> None:
+    """Raise ValueError unless ``element`` meets :class:`RiskElement`."""
+    name = getattr(element, "name", None)
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"risk element {element!r} needs a non-empty str attribute 'name'")
+    if getattr(element, "category", None) not in CATEGORIES:
+        raise ValueError(
+            f"risk element {name!r} has category {getattr(element, 'category', None)!r}; "
+            f"expected one of {CATEGORIES}"
+        )
+    if not callable(element):
+        raise ValueError(f"risk element {name!r} is not callable")
+
+
+def check_history(history, ndim: int | None = None) -> np.ndarray:
+    """Return ``history`` as an (i+1, dim) int64 array or raise ValueError."""
+    h = np.asarray(history)
+    if h.ndim != 2 or h.shape[0] < 1 or (ndim is not None and h.shape[1] != ndim):
+        want = f"(i+1, {ndim})" if ndim is not None else "(i+1, dim)"
+        raise ValueError(f"history must be a non-empty {want} array of states, got shape {h.shape}")
+    if not np.issubdtype(h.dtype, np.integer):
+        if not np.all(np.isfinite(h)) or not np.all(h == np.round(h)):
+            raise ValueError("history must hold integer cell indices")
+    return h.astype(np.int64)
+
+
+class FeatureElement:
+    """A built-in element: ``r_k = curve(feature_k(history))``.
+
+    Parameters
+    ----------
+    feature : str
+        One of :data:`risk.features.FEATURE_NAMES`.
+    ctx : FeatureContext
+        Grid, camera and tether anchor of the scene.
+    curve : callable, optional
+        Feature -> risk map (vectorised over numpy arrays); default from
+        :data:`risk.curves.DEFAULT_CURVES`.
+    name : str, optional
+        Defaults to the feature name.
+    """
+
+    category: str = ""
+
+    def __init__(self, feature: str, ctx: FeatureContext, curve=None, name: str | None = None):
+        if feature not in FEATURE_NAMES:
+            raise ValueError(f"unknown feature {feature!r}; known: {FEATURE_NAMES}")
+        self.feature = feature
+        self.column = FEATURE_NAMES.index(feature)
+        self.ctx = ctx
+        self.curve = curve if curve is not None else DEFAULT_CURVES[feature]
+        self.name = name or feature
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.name!r})"
+
+    def from_features(self, values) -> np.ndarray:
+        """Risk from this element's feature values (array)."""
+        return np.asarray(self.curve(np.asarray(values, dtype=float)), dtype=float)
+
+    def __call__(self, history) -> float:
+        h = check_history(history, self.ctx.grid.ndim)
+        return float(self.from_features(self._history_features(h)))
+
+    def _history_features(self, h: np.ndarray) -> float:
+        return float(path_features(self.ctx, h)[-1, self.column])
+
+
+class LocaleFeatureElement(FeatureElement):
+    """Locale-dependent: distance to the closest obstacle [m] or visibility [0, 1]."""
+
+    category = "locale"
+    _cache: np.ndarray | None = None
+
+    def cell_risk(self) -> np.ndarray:
+        """r_k of every cell (occupied cells hold the value of their feature, unused)."""
+        if self._cache is None:
+            field = self.ctx.distance if self.feature == "distance" else self.ctx.visibility
+            self._cache = self.from_features(field)
+        return self._cache
+
+    def _history_features(self, h: np.ndarray) -> float:
+        s = self.ctx.grid.check_cell(h[-1], f"state {len(h) - 1}")
+        field = self.ctx.distance if self.feature == "distance" else self.ctx.visibility
+        return float(field[s])
+
+
+class ActionFeatureElement(FeatureElement):
+    """Action-dependent: action length [m] or turn angle [rad]."""
+
+    category = "action"
+
+    def move_pair_risk(self, moves) -> np.ndarray:
+        """(C+1, C) r_k for previous move p (row; C = none) and current move j (column)."""
+        m = np.asarray(moves, dtype=float)
+        c = len(m)
+        feat = np.zeros((c + 1, c))
+        if self.feature == "action_length":
+            feat[:] = np.linalg.norm(m, axis=1)[None, :] * self.ctx.grid.resolution
+        else:
+            zero = np.zeros(m.shape[1])
+            for p in range(c):
+                for j in range(c):
+                    feat[p, j] = turn_angle(zero, m[p], m[p] + m[j])
+        return self.from_features(feat)
+
+    def _history_features(self, h: np.ndarray) -> float:
+        # Only the last three states matter; avoid walking a long history.
+        return float(path_features(self.ctx, h[-3:])[-1, self.column])
+
+
+class TraverseFeatureElement(FeatureElement):
+    """Traverse-dependent: taut tether length [m] or number of tether contacts."""
+
+    category = "traverse"
+
+    def initial(self, cell) -> TetherState:
+        return self.ctx.tether.start(cell)
+
+    def advance(self, state: TetherState, cell) -> TetherState:
+        return self.ctx.tether.step(state, cell)
+
+    def value(self, state: TetherState) -> float:
+        if self.feature == "tether_length":
+            x = self.ctx.tether.length_m(state)
+        else:
+            x = float(state.n_contacts)
+        return float(self.from_features(x))
+
+    @staticmethod
+    def key(state: TetherState):
+        return state.contacts
+
+
+def paper_elements(
+    ctx: FeatureContext,
+    curves: Mapping[str, LogisticCurve] | None = None,
+    names: Sequence[str] = FEATURE_NAMES,
+) -> list[FeatureElement]:
+    """The paper's six elements (or the subset ``names``), in the paper's column order."""
+    curves = dict(DEFAULT_CURVES) if curves is None else {**DEFAULT_CURVES, **curves}
+    kinds = {
+        "distance": LocaleFeatureElement,
+        "visibility": LocaleFeatureElement,
+        "action_length": ActionFeatureElement,
+        "turn": ActionFeatureElement,
+        "tether_length": TraverseFeatureElement,
+        "tether_contacts": TraverseFeatureElement,
+    }
+    out = []
+    for n in names:
+        if n not in kinds:
+            raise ValueError(f"unknown paper element {n!r}; known: {FEATURE_NAMES}")
+        out.append(kinds[n](n, ctx, curves[n]))
+    return out

@@ -1,0 +1,221 @@
+"""The six physical features of the paper's risk elements, computed in ONE place.
+
+Every consumer (risk elements, planners, the simulator's ``info["features"]``, trial
+records, the learned model) calls this module; nothing recomputes a feature its own way.
+
+=================  ========  =========  =====================================================
+feature            unit      category   definition at state s_i (history s_0..s_i)
+=================  ========  =========  =====================================================
+distance           m         locale     Euclidean distance from the centre of s_i to the
+                                        centre of the nearest occupied cell (cells outside
+                                        the grid count as occupied), Euclidean distance
+                                        transform of the occupancy grid.
+visibility         [0, 1]    locale     share of unobstructed lines of sight from the
+                                        localising camera (on the ground robot) to the
+                                        2^dim + 1 sample points of the UAV cell s_i (its
+                                        centre and the points at +-0.35 cell along every
+                                        diagonal); 1 = fully visible, 0 = fully occluded.
+action_length      m         action     ||s_i - s_{i-1}|| * resolution; 0 at s_0.
+turn               rad       action     angle between the moves s_{i-1}-s_{i-2} and
+                                        s_i-s_{i-1}, in [0, pi]; 0 at s_0 and s_1.
+tether_length      m         traverse   taut tether length anchor -> contacts -> s_i
+                                        (:mod:`risk.tether`).
+tether_contacts    count     traverse   number of contact points of the taut tether at s_i.
+=================  ========  =========  =====================================================
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from itertools import product
+
+import numpy as np
+from scipy.ndimage import distance_transform_edt
+
+from .grid import OccupancyGrid
+from .tether import TautTether, TetherState
+
+__all__ = [
+    "FEATURE_NAMES",
+    "FEATURE_UNITS",
+    "FeatureContext",
+    "distance_field",
+    "visibility_field",
+    "action_length",
+    "turn_angle",
+    "path_features",
+    "FeatureTracker",
+]
+
+FEATURE_NAMES: tuple[str, ...] = (
+    "distance",
+    "visibility",
+    "action_length",
+    "turn",
+    "tether_length",
+    "tether_contacts",
+)
+FEATURE_UNITS: dict[str, str] = {
+    "distance": "m",
+    "visibility": "1",
+    "action_length": "m",
+    "turn": "rad",
+    "tether_length": "m",
+    "tether_contacts": "count",
+}
+
+_VIS_OFFSET = 0.35  # cell units: sample points sit inside the cell, away from its faces
+
+
+def distance_field(grid: OccupancyGrid) -> np.ndarray:
+    """Distance [m] from every cell centre to the nearest occupied cell centre.
+
+    Cells outside the grid count as occupied (the grid is padded by one occupied layer),
+    so a cell on the border is one cell from an obstacle. Occupied cells get 0.
+    """
+    padded = np.pad(grid.viable, 1, constant_values=False)
+    d = distance_transform_edt(padded, sampling=grid.resolution)
+    return d[tuple(slice(1, -1) for _ in range(grid.ndim))]
+
+
+def _visibility_offsets(ndim: int) -> np.ndarray:
+    corners = np.asarray(list(product((-_VIS_OFFSET, _VIS_OFFSET), repeat=ndim)))
+    return np.vstack([np.zeros((1, ndim)), corners])
+
+
+def visibility_field(grid: OccupancyGrid, camera) -> np.ndarray:
+    """Visibility in [0, 1] of every cell from the camera at ``camera`` (cell coordinates).
+
+    See the module table: share of the cell's sample points with a free line of sight to
+    the camera. Occupied cells get 0.
+    """
+    cam = np.asarray(camera, dtype=float)
+    if cam.shape != (grid.ndim,) or not np.all(np.isfinite(cam)):
+        raise ValueError(f"camera must be {grid.ndim} finite cell coordinates, got {camera!r}")
+    free = np.argwhere(grid.viable)
+    offs = _visibility_offsets(grid.ndim)
+    pts = (free[:, None, :] + offs[None, :, :]).reshape(-1, grid.ndim)
+    ok = grid.segments_free(pts, np.broadcast_to(cam, pts.shape), step=0.25)
+    # A sample point inside the cell is free by construction; the segment is tested in
+    # full, so the result only depends on what lies between the camera and the UAV.
+    vis = np.zeros(grid.shape)
+    vis[tuple(free.T)] = ok.reshape(len(free), len(offs)).mean(axis=1)
+    return vis
+
+
+def action_length(prev, cur, resolution: float) -> float:
+    """Length [m] of the move prev -> cur."""
+    return float(np.linalg.norm(np.asarray(cur, float) - np.asarray(prev, float)) * resolution)
+
+
+def turn_angle(a, b, c) -> float:
+    """Angle [rad] between the moves a -> b and b -> c, in [0, pi]."""
+    u = np.asarray(b, float) - np.asarray(a, float)
+    v = np.asarray(c, float) - np.asarray(b, float)
+    nu, nv = np.linalg.norm(u), np.linalg.norm(v)
+    if nu == 0 or nv == 0:
+        return 0.0
+    cos = np.clip(np.dot(u, v) / (nu * nv), -1.0, 1.0)
+    return float(np.arccos(cos))
+
+
+@dataclass
+class FeatureContext:
+    """What the features of a scene depend on besides the path.
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+    camera : sequence of float, optional
+        Localising camera position in cell coordinates; default: the tether anchor.
+    anchor : sequence of float, optional
+        Tether anchor in cell coordinates; default: the centre of the first free cell.
+    """
+
+    grid: OccupancyGrid
+    camera: tuple[float, ...] | None = None
+    anchor: tuple[float, ...] | None = None
+    _tether: TautTether | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.grid, OccupancyGrid):
+            raise ValueError("FeatureContext.grid must be a risk.OccupancyGrid")
+        if self.anchor is None:
+            free = np.argwhere(self.grid.viable)
+            if len(free) == 0:
+                raise ValueError("grid has no free cell")
+            self.anchor = tuple(float(v) for v in free[0])
+        self.anchor = tuple(float(v) for v in self.anchor)
+        if self.camera is None:
+            self.camera = self.anchor
+        self.camera = tuple(float(v) for v in self.camera)
+
+    @cached_property
+    def distance(self) -> np.ndarray:
+        """Per-cell distance field [m]."""
+        return distance_field(self.grid)
+
+    @cached_property
+    def visibility(self) -> np.ndarray:
+        """Per-cell visibility field [0, 1]."""
+        return visibility_field(self.grid, self.camera)
+
+    @property
+    def tether(self) -> TautTether:
+        """The shared (memoising) taut-tether model of this scene."""
+        if self._tether is None:
+            self._tether = TautTether(self.grid, self.anchor)
+        return self._tether
+
+
+def path_features(ctx: FeatureContext, path) -> np.ndarray:
+    """(n+1, 6) array of the six features along ``path`` (columns = FEATURE_NAMES)."""
+    p = ctx.grid.check_path(path, r_c=np.inf)
+    tracker = FeatureTracker(ctx, p[0])
+    rows = [tracker.features]
+    for cell in p[1:]:
+        rows.append(tracker.step(cell))
+    return np.asarray(rows)
+
+
+class FeatureTracker:
+    """Incremental features along a path being flown, one state at a time.
+
+    ``features`` is the row of the current state; ``step(cell)`` appends a state and
+    returns its row. Used by the simulator for ``info["features"]``.
+    """
+
+    def __init__(self, ctx: FeatureContext, start):
+        self.ctx = ctx
+        s = ctx.grid.check_cell(start, "start")
+        self._hist: list[tuple[int, ...]] = [s]
+        self._tether: TetherState = ctx.tether.start(s)
+        self.features = self._row()
+
+    @property
+    def tether_state(self) -> TetherState:
+        return self._tether
+
+    def step(self, cell) -> np.ndarray:
+        c = self.ctx.grid.check_cell(cell, f"state {len(self._hist)}")
+        self._hist.append(c)
+        self._tether = self.ctx.tether.step(self._tether, c)
+        self.features = self._row()
+        return self.features
+
+    def _row(self) -> np.ndarray:
+        h, g = self._hist, self.ctx.grid
+        s = h[-1]
+        al = action_length(h[-2], s, g.resolution) if len(h) >= 2 else 0.0
+        tu = turn_angle(h[-3], h[-2], s) if len(h) >= 3 else 0.0
+        return np.array(
+            [
+                self.ctx.distance[s],
+                self.ctx.visibility[s],
+                al,
+                tu,
+                self.ctx.tether.length_m(self._tether),
+                float(self._tether.n_contacts),
+            ]
+        )
