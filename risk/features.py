@@ -116,8 +116,12 @@ def turn_angle(a, b, c) -> float:
     nu, nv = np.linalg.norm(u), np.linalg.norm(v)
     if nu == 0 or nv == 0:
         return 0.0
-    cos = np.clip(np.dot(u, v) / (nu * nv), -1.0, 1.0)
-    return float(np.arccos(cos))
+    # atan2 of |u x v| and u . v keeps precision near 0 and pi, where arccos does not.
+    if len(u) == 2:
+        cross = abs(u[0] * v[1] - u[1] * v[0])
+    else:
+        cross = float(np.linalg.norm(np.cross(u, v)))
+    return float(np.arctan2(cross, float(np.dot(u, v))))
 
 
 @dataclass

@@ -247,31 +247,13 @@ class OccupancyGrid:
         return occ
 
     def segments_free(self, a: np.ndarray, b: np.ndarray, step: float = 0.25) -> np.ndarray:
-        """Vectorised :meth:`segment_free` over (m, ndim) arrays of end points.
-
-        Samples that fall outside the grid count as blocked.
-        """
-        a = np.atleast_2d(np.asarray(a, float))
-        b = np.atleast_2d(np.asarray(b, float))
-        a, b = np.broadcast_arrays(a, b)
-        if a.shape[0] == 0:
-            return np.zeros(0, dtype=bool)
-        length = np.linalg.norm(b - a, axis=1)
-        n = int(np.ceil(length.max() / step)) + 1 if length.size else 1
-        t = np.linspace(0.0, 1.0, max(n, 2))
-        out = np.ones(a.shape[0], dtype=bool)
-        shape = np.asarray(self.shape)
-        # Chunk to bound memory: (chunk, n, ndim) sample arrays.
-        chunk = max(1, 2_000_000 // (len(t) * self.ndim))
-        for lo in range(0, a.shape[0], chunk):
-            aa, bb = a[lo : lo + chunk], b[lo : lo + chunk]
-            pts = aa[:, None, :] + t[None, :, None] * (bb - aa)[:, None, :]
-            idx = np.floor(pts + 0.5).astype(np.int64)
-            inside = np.all((idx >= 0) & (idx < shape), axis=2)
-            idx = np.clip(idx, 0, shape - 1)
-            occ = self.occupied[tuple(idx[..., k] for k in range(self.ndim))]
-            out[lo : lo + chunk] = np.all(inside & ~occ, axis=1)
-        return out
+        """:meth:`segment_free` over (m, ndim) arrays of end points (same sampling)."""
+        a, b = np.broadcast_arrays(np.atleast_2d(a), np.atleast_2d(b))
+        if a.shape[1] != self.ndim:
+            raise ValueError(f"segment end points must have {self.ndim} coordinates, got {a.shape[1]}")
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        b = np.ascontiguousarray(b, dtype=np.float64)
+        return _segments_free(self._occ3, a, b, float(step))
 
 
 @njit(cache=True)
@@ -295,6 +277,14 @@ def _segment_free(occ, a, b, step):
         if occ[ix, iy, iz]:
             return False
     return True
+
+
+@njit(cache=True)
+def _segments_free(occ, a, b, step):
+    out = np.empty(a.shape[0], dtype=np.bool_)
+    for i in range(a.shape[0]):
+        out[i] = _segment_free(occ, a[i], b[i], step)
+    return out
 
 
 @njit(cache=True)

@@ -1,0 +1,22 @@
+"""The README's commands are the ones CI runs."""
+
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _commands():
+    lines = ROOT.joinpath("README.md").read_text().splitlines()
+    return [ln.strip() for ln in lines if ln.strip().startswith("python3 -m venv")]
+
+
+def test_readme_has_exactly_two_commands():
+    cmds = _commands()
+    assert len(cmds) == 2, cmds
+    assert "pytest" not in cmds[0] and cmds[1].endswith("python -m pytest")
+
+
+def test_ci_runs_the_readme_test_command_word_for_word():
+    ci = ROOT.joinpath(".ci", "run").read_text().splitlines()
+    assert _commands()[1] in [ln.strip() for ln in ci]
+    assert "set -euo pipefail" in ci
