@@ -34,6 +34,16 @@ from .grid import OccupancyGrid, as_grid, neighbour_moves
 from .report import RiskReport, risk_report, risk_table
 from .tether import TautTether, TetherState
 
+
+
+def __getattr__(name: str):
+    # torch is heavy: import risk.learned only when LearnedRisk is asked for.
+    if name == "LearnedRisk":
+        from .learned import LearnedRisk
+
+        return LearnedRisk
+    raise AttributeError(f"module 'risk' has no attribute {name!r}")
+
 __all__ = [
     "state_risk",
     "path_risk",
@@ -69,4 +79,5 @@ __all__ = [
     "risk_table",
     "TautTether",
     "TetherState",
+    "LearnedRisk",
 ]

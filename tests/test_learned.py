@@ -1,0 +1,124 @@
+"""LearnedRisk: the likelihood by hand, recovery of known curves, persistence, bad input."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from risk import DEFAULT_CURVES, FEATURE_NAMES, FeatureContext, OccupancyGrid
+from risk.learned import LearnedRisk, TrialBatch, fit_learned_risk, trial_log_likelihood
+
+
+def test_likelihood_against_hand_computation():
+    # two elements, three states; r given directly as log(1 - r)
+    r = np.array([[[0.1, 0.2], [0.3, 0.05], [0.2, 0.4]]] * 3)
+    log_surv = torch.log1p(-torch.tensor(r))
+    feats = [np.zeros((3, 2))] * 3
+    batch = TrialBatch.from_trials(feats, [None, 1, 2], causes=[None, None, [1]], n_features=2)
+    ll = trial_log_likelihood(log_surv, batch).numpy()
+    s = lambda i: (1 - r[0, i, 0]) * (1 - r[0, i, 1])  # noqa: E731
+    success = s(0) * s(1) * s(2)
+    fail1 = s(0) * (1 - s(1))                            # generic cause at state 1
+    fail2 = s(0) * s(1) * r[0, 2, 1] * (1 - r[0, 2, 0])  # element 1 caused it, element 0 did not
+    np.testing.assert_allclose(ll, np.log([success, fail1, fail2]), rtol=1e-10)
+
+
+def _simulate(n_trials, seed, curves):
+    rng = np.random.default_rng(seed)
+    feats, fails, causes = [], [], []
+    for _ in range(n_trials):
+        n = int(rng.integers(3, 12))
+        f = np.column_stack(
+            [
+                rng.uniform(0.2, 2.5, n),      # distance
+                rng.uniform(0, 1, n),          # visibility
+                rng.uniform(0, 2.0, n),        # action length
+                rng.uniform(0, np.pi, n),      # turn
+                np.linspace(0, rng.uniform(2, 25), n),
+                rng.integers(0, 3, n).astype(float),
+            ]
+        )
+        r = np.column_stack([curves[k](f[:, i]) for i, k in enumerate(FEATURE_NAMES)])
+        fail = rng.random(r.shape) < r
+        hit = np.flatnonzero(fail.any(axis=1))
+        if len(hit):
+            j = int(hit[0])
+            feats.append(f)
+            fails.append(j)
+            # the elements that failed there; with one, the cause-specific term is exact
+            causes.append([int(k) for k in np.flatnonzero(fail[j])])
+        else:
+            feats.append(f)
+            fails.append(None)
+            causes.append(None)
+    return TrialBatch.from_trials(feats, fails, causes)
+
+
+@pytest.mark.parametrize("seed", [0])
+def test_recovers_known_curves(seed):
+    truth = DEFAULT_CURVES
+    train = _simulate(4000, seed, truth)
+    val = _simulate(1000, seed + 1, truth)
+    res = fit_learned_risk(train, val, max_epochs=120, patience=15, lr=0.03, seed=seed)
+    grids = {
+        "distance": np.linspace(0.3, 2.4, 30),
+        "visibility": np.linspace(0.05, 0.95, 30),
+        "action_length": np.linspace(0.1, 1.9, 30),
+        "turn": np.linspace(0.1, 3.0, 30),
+        "tether_length": np.linspace(3, 20, 30),
+        "tether_contacts": np.array([0.0, 1.0, 2.0]),
+    }
+    for name, x in grids.items():
+        err = np.abs(res.model.curve(name)(x) - truth[name](x)).max()
+        assert err < 0.06, (name, err)
+    # the fitted model explains held-out data about as well as the truth does
+    truth_model_nll = -trial_log_likelihood(
+        torch.log1p(-torch.tensor(np.stack([truth[k](val.features[..., i].numpy()) for i, k in enumerate(FEATURE_NAMES)], -1))),
+        val,
+    ).mean()
+    assert res.val_nll < float(truth_model_nll) + 0.01
+
+
+def test_fit_is_deterministic():
+    a = _simulate(400, 3, DEFAULT_CURVES)
+    b = _simulate(100, 4, DEFAULT_CURVES)
+    r1 = fit_learned_risk(a, b, max_epochs=5, seed=7)
+    r2 = fit_learned_risk(a, b, max_epochs=5, seed=7)
+    assert r1.val_nll == r2.val_nll
+    x = np.linspace(0, 3, 7)
+    np.testing.assert_array_equal(r1.model.curve("turn")(x), r2.model.curve("turn")(x))
+
+
+def test_save_load_and_elements(tmp_path):
+    m = LearnedRisk(config={"scene_hash": "abc"})
+    f = tmp_path / "model.pt"
+    m.save(f)
+    m2 = LearnedRisk.load(f, expect={"scene_hash": "abc"})
+    x = np.linspace(0, 2, 5)
+    np.testing.assert_array_equal(m.curve("distance")(x), m2.curve("distance")(x))
+    with pytest.raises(ValueError, match="scene_hash"):
+        LearnedRisk.load(f, expect={"scene_hash": "xyz"})
+    g = OccupancyGrid(np.zeros((5, 5), bool))
+    els = m2.elements(FeatureContext(g))
+    assert [e.name for e in els] == list(FEATURE_NAMES)
+    v = els[0](np.array([[2, 2]]))
+    assert 0 < v < 1 and math.isfinite(v)
+    assert els[0].cell_risk().shape == (5, 5)
+
+
+def test_bad_inputs(tmp_path):
+    with pytest.raises(ValueError, match="empty"):
+        TrialBatch.from_trials([], [])
+    with pytest.raises(ValueError, match="trial 0: features must have shape"):
+        TrialBatch.from_trials([np.zeros((3, 2))], [None])
+    with pytest.raises(ValueError, match="failing state 5"):
+        TrialBatch.from_trials([np.zeros((3, 6))], [5])
+    with pytest.raises(ValueError, match="NaN"):
+        TrialBatch.from_trials([np.full((3, 6), np.nan)], [None])
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a model")
+    with pytest.raises(ValueError, match="corrupt"):
+        LearnedRisk.load(bad)
+    with pytest.raises(ValueError, match="does not exist"):
+        LearnedRisk.load(tmp_path / "none.pt")
