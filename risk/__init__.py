@@ -35,7 +35,6 @@ from .report import RiskReport, risk_report, risk_table
 from .tether import TautTether, TetherState
 
 
-
 def __getattr__(name: str):
     # torch is heavy: import risk.learned only when LearnedRisk is asked for.
     if name == "LearnedRisk":

@@ -109,7 +109,6 @@ class TrialBatch:
 
 def trial_log_likelihood(log_surv: torch.Tensor, batch: TrialBatch) -> torch.Tensor:
     """Per-trial log likelihood from per-state, per-element log(1 - r_k), shape (N, L, K)."""
-    m = batch.mask.unsqueeze(-1).to(log_surv.dtype)
     failed = batch.fail_index >= 0
     n, length, _ = log_surv.shape
     at_fail = torch.zeros((n, length), dtype=torch.bool)
@@ -122,7 +121,6 @@ def trial_log_likelihood(log_surv: torch.Tensor, batch: TrialBatch) -> torch.Ten
     cause = batch.cause.to(log_surv.dtype)
     s_c = (lf * cause).sum(dim=1).clamp(max=-1e-12)
     fail_term = torch.log(-torch.expm1(s_c)) + (lf * (1 - cause)).sum(dim=1)
-    del m
     return ll + torch.where(failed, fail_term, torch.zeros_like(ll))
 
 
@@ -290,7 +288,7 @@ def fit_learned_risk(
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     best, best_state, bad, hist = float("inf"), None, 0, []
     epoch = 0
-    for epoch in range(1, max_epochs + 1):
+    for epoch in range(1, max_epochs + 1):  # noqa: B007 - read after the loop
         model.train()
         perm = torch.randperm(len(train), generator=gen)
         for lo in range(0, len(train), batch_size):
