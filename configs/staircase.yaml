@@ -1,0 +1,57 @@
+# TetheredStair-v0 scene and simulator settings. Units: m, kg, s, rad; world frame, z up.
+# Every key overrides a default of envs.config.StairConfig (see its field docstrings).
+# Another scene = another YAML file with the same schema.
+name: staircase
+
+# Planning tessellation (risk.OccupancyGrid) over the box origin .. origin + size.
+grid:
+  resolution: 0.25
+  origin: [0.0, 0.0, 0.0]
+  size: [4.0, 4.0, 6.0]
+  connectivity: 26
+
+# A switchback stairwell over two levels (+ a third flight): level 1 floor (z = 0),
+# mid landing (z = 1.5), level 2 landing (z = 3.0) where the ground robot stands, and a
+# flight up to a second mid landing (z = 4.5). The stair well between the flights
+# (x 1..3, y 1.1..2.9) is the open middle; railings line it.
+scene:
+  boxes:       # axis-aligned boxes [min, max]; kind: wall | railing
+    - {name: floor,      kind: wall, min: [-0.1, -0.1, -0.1], max: [4.1, 4.1, 0.0]}
+    - {name: ceiling,    kind: wall, min: [-0.1, -0.1, 6.0],  max: [4.1, 4.1, 6.1]}
+    - {name: wall_x0,    kind: wall, min: [-0.1, -0.1, 0.0],  max: [0.0, 4.1, 6.0]}
+    - {name: wall_x1,    kind: wall, min: [4.0, -0.1, 0.0],   max: [4.1, 4.1, 6.0]}
+    - {name: wall_y0,    kind: wall, min: [0.0, -0.1, 0.0],   max: [4.0, 0.0, 6.0]}
+    - {name: wall_y1,    kind: wall, min: [0.0, 4.0, 0.0],    max: [4.0, 4.1, 6.0]}
+    - {name: landing_m1, kind: wall, min: [3.0, 0.0, 1.3],    max: [4.0, 4.0, 1.5]}
+    - {name: landing_l2, kind: wall, min: [0.0, 0.0, 2.8],    max: [1.0, 4.0, 3.0]}
+    - {name: landing_m2, kind: wall, min: [3.0, 0.0, 4.3],    max: [4.0, 1.1, 4.5]}
+  flights:     # stair flights: steps from (x_from, z_from) to (x_to, z_to), slab under steps
+    - {name: flight_a, x: [1.0, 3.0], y: [0.0, 1.1], z: [0.0, 1.5], steps: 6, solid: true}
+    - {name: flight_b, x: [3.0, 1.0], y: [2.9, 4.0], z: [1.5, 3.0], steps: 6, solid: false}
+    - {name: flight_c, x: [1.0, 3.0], y: [0.0, 1.1], z: [3.0, 4.5], steps: 6, solid: false}
+  railings:    # posts + top and mid rails along a line; base height may rise (stair flights)
+    - {name: rail_a,  start: [1.0, 1.1, 0.0], end: [3.0, 1.1, 1.5]}
+    - {name: rail_b,  start: [3.0, 2.9, 1.5], end: [1.0, 2.9, 3.0]}
+    - {name: rail_c,  start: [1.0, 1.1, 3.0], end: [3.0, 1.1, 4.5]}
+    - {name: rail_l2, start: [1.0, 1.1, 3.0], end: [1.0, 2.9, 3.0]}
+    - {name: rail_m1, start: [3.0, 1.1, 1.5], end: [3.0, 2.9, 1.5]}
+  railing:
+    height: 0.9
+    post_size: 0.04
+    rail_size: 0.04
+    post_spacing: 0.5
+    mid_rail: 0.45
+  slab_thickness: 0.2
+  # Ground robot (marsupial carrier) on level 2: body box, tether spool exit (anchor) and
+  # localising camera on its mast. Anchor and camera must lie in free cells.
+  robot:
+    min: [0.15, 1.6, 3.0]
+    max: [0.6, 2.2, 3.4]
+    anchor: [0.375, 1.875, 4.375]
+    camera: [0.375, 1.875, 4.375]
+  poi: [1.0, 2.0, 3.2]          # sensor insertion point between the level-2 railings
+  viewpoints:                   # the paper's two good viewpoints (world, m); snapped to cells
+    red: [2.125, 0.625, 2.375]  # between the railings: above flight A, under flight C
+    green: [2.125, 2.125, 2.625]  # the open middle of the stair well
+  start: [0.625, 2.125, 4.625]  # UAV initial position (above the robot)
+  goal: green                   # default goal: a viewpoint name or [x, y, z]

@@ -1,0 +1,154 @@
+"""Seeded disturbances of the tethered UAV in a confined stairwell.
+
+All randomness comes from the ``numpy.random.Generator`` handed in (the env's
+``np_random``), drawn in a fixed order per control step, so a seed fixes a trial. The
+inputs are physical quantities measured in the simulation (clearance to the real
+geometry, ray-cast gap widths, ray-cast line of sight, pybullet tether contacts), never
+the planner's features or risk curves. Magnitudes: :class:`envs.config.DisturbanceConfig`.
+
+Models and their physical reasoning
+-----------------------------------
+Confined-flow turbulence
+    Rotor downwash that hits a nearby surface recirculates into the rotor disc (ground /
+    ceiling / wall effect), and in a narrow gap the UAV's own wake has nowhere to go.
+    Modelled as an Ornstein-Uhlenbeck force (correlation time ``turbulence_tau``) with
+    std ``m g (base + wall exp(-c / wall_scale) + gap exp(-(w - 2 r) / gap_scale))``,
+    ``c`` the surface clearance [m] and ``w`` the narrowest ray-cast free width through
+    the UAV [m], plus a proportional torque (uneven inflow across the rotors).
+Transients after sharp turns and long accelerations
+    Reversing direction flies the rotors into their own wake, and a long acceleration
+    tilts the UAV for longer, building a wake it then decelerates into. At the start of
+    every move a force pulse of random direction and magnitude
+    ``m g (turn_gain (1 - cos theta) / 2 + accel_gain (l / res - 1))`` is injected,
+    decaying with ``transient_tau``.
+Localisation noise
+    The UAV is localised by the ground robot's camera (and the tether angle): the error
+    is an OU process whose std grows as the UAV is occluded, ``loc_noise_base +
+    loc_noise_vis (1 - v)`` with ``v`` the share of free camera rays to the UAV; each
+    tether contact adds a bias of ``tether_bias`` in a random direction (the tether-angle
+    estimate assumes a straight tether). The controller sees the noisy estimate.
+Tether drag and tension
+    The chain's own mass and link damping (see :mod:`envs.tether`) grow with its length;
+    in addition the spool's tension, ``tether_pull`` per metre paid out, pulls the UAV
+    towards the anchor.
+Snagging
+    Each link touching an obstacle catches (is pinned) at hazard ``snag_rate`` and frees
+    itself at ``snag_release_rate``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import DisturbanceConfig
+
+__all__ = ["Disturbances", "DisturbanceSample"]
+
+GRAVITY = 9.81
+
+
+@dataclass
+class DisturbanceSample:
+    force: np.ndarray
+    """Disturbance force [N], world."""
+    torque: np.ndarray
+    """Disturbance torque [N m], world."""
+    loc_error: np.ndarray
+    """Position estimate error [m] (estimate - truth)."""
+    vel_error: np.ndarray
+    """Velocity estimate error [m/s]."""
+    turbulence_std: float
+    """Current turbulent force std [N] (diagnostics)."""
+
+
+class Disturbances:
+    """Stateful, seeded disturbance processes for one trial.
+
+    Parameters
+    ----------
+    cfg : DisturbanceConfig
+    mass, radius, resolution : float
+        UAV mass [kg], radius [m] and grid resolution [m] (move length unit).
+    rng : numpy.random.Generator
+    """
+
+    def __init__(self, cfg: DisturbanceConfig, mass: float, radius: float, resolution: float, rng: np.random.Generator):
+        self.cfg = cfg
+        self.mg = mass * GRAVITY
+        self.radius = radius
+        self.res = resolution
+        self.rng = rng
+        self.turb = np.zeros(3)
+        self.turb_t = np.zeros(3)
+        self.loc = np.zeros(3)
+        self.transient = np.zeros(3)
+        self.bias = np.zeros(3)
+        self._bias_contacts = 0
+
+    def start_move(self, prev_move: np.ndarray | None, move: np.ndarray) -> float:
+        """Inject the turn / acceleration transient of a new move; returns its magnitude [N]."""
+        c = self.cfg
+        move = np.asarray(move, float)
+        length = float(np.linalg.norm(move))
+        cos = 1.0
+        if prev_move is not None and np.linalg.norm(prev_move) > 0 and length > 0:
+            pm = np.asarray(prev_move, float)
+            cos = float(np.clip(pm @ move / (np.linalg.norm(pm) * length), -1, 1))
+        mag = self.mg * (c.turn_gain * (1 - cos) / 2 + c.accel_gain * max(0.0, length / self.res - 1.0))
+        d = self.rng.normal(size=3)
+        d /= max(np.linalg.norm(d), 1e-9)
+        self.transient = self.transient + mag * d
+        return mag
+
+    def step(self, dt: float, clearance: float, gap_width: float, visibility: float, n_contacts: int,
+             tether_length: float, to_anchor: np.ndarray) -> DisturbanceSample:
+        """Advance all processes by ``dt`` and return the current disturbance.
+
+        Parameters
+        ----------
+        clearance : float
+            Distance [m] from the UAV surface to the nearest obstacle surface.
+        gap_width : float
+            Narrowest free width [m] through the UAV (ray casts in opposite directions).
+        visibility : float
+            Share [0, 1] of unobstructed camera rays to the UAV.
+        n_contacts : int
+            Number of tether links touching obstacles.
+        tether_length : float
+            Paid-out tether [m] (0 without tether).
+        to_anchor : (3,) array
+            Unit vector from the UAV to the anchor (direction of the spool tension).
+        """
+        c = self.cfg
+        sigma = self.mg * (
+            c.turbulence_base
+            + c.turbulence_wall * np.exp(-max(clearance, 0.0) / c.wall_scale)
+            + c.turbulence_gap * np.exp(-max(gap_width - 2 * self.radius, 0.0) / c.gap_scale)
+        )
+        self.turb = self._ou(self.turb, sigma, c.turbulence_tau, dt)
+        self.turb_t = self._ou(self.turb_t, c.torque_ratio * sigma, c.turbulence_tau, dt)
+        self.transient = self.transient * np.exp(-dt / c.transient_tau)
+        sig_loc = c.loc_noise_base + c.loc_noise_vis * (1.0 - float(np.clip(visibility, 0, 1)))
+        self.loc = self._ou(self.loc, sig_loc, c.loc_tau, dt)
+        if n_contacts != self._bias_contacts:
+            d = self.rng.normal(size=3)
+            d[2] *= 0.3
+            self.bias = c.tether_bias * n_contacts * d / max(np.linalg.norm(d), 1e-9)
+            self._bias_contacts = n_contacts
+        vel_err = self.rng.normal(scale=c.vel_noise, size=3)
+        pull = c.tether_pull * tether_length * np.asarray(to_anchor, float)
+        return DisturbanceSample(self.turb + self.transient + pull, self.turb_t.copy(), self.loc + self.bias, vel_err, sigma)
+
+    def snag_draws(self, touching: list[int], snagged: list[int], dt: float) -> tuple[list[int], list[int]]:
+        """Which touching links catch and which snagged links free themselves this step."""
+        p_snag = 1.0 - np.exp(-self.cfg.snag_rate * dt)
+        p_free = 1.0 - np.exp(-self.cfg.snag_release_rate * dt)
+        new = [link for link in touching if link not in snagged and self.rng.random() < p_snag]
+        freed = [link for link in snagged if self.rng.random() < p_free]
+        return new, freed
+
+    def _ou(self, x: np.ndarray, sigma: float, tau: float, dt: float) -> np.ndarray:
+        a = np.exp(-dt / tau)
+        return a * x + sigma * np.sqrt(1 - a * a) * self.rng.normal(size=3)

@@ -1,0 +1,230 @@
+"""One tethered-UAV flight in pybullet: scene + quadrotor + controller + tether +
+disturbances + failure detector, stepped at ``physics_hz`` with control at ``control_hz``.
+
+``StairSim`` owns one pybullet DIRECT (or GUI) client; several live in one process. Each
+trial starts with ``p.resetSimulation`` and a rebuild (a few ms), so a trial depends only
+on its seed. Contacts and ray casts are read once per control step (not per physics
+step): at 48 Hz and < 1 m/s the UAV moves < 2 cm between checks, and the contact
+manifold persists across steps, so no collision is missed.
+
+A move (``fly_to``) follows a minimum-jerk reference from the current state's centre to
+the next at ``cruise_speed`` peak speed, then holds the target until the state is
+finished (within ``reach_tolerance`` and slower than ``settle_speed``) or a failure.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from .config import StairConfig
+from .controller import CascadedPID
+from .disturbances import Disturbances
+from .failure import FailureDetector
+from .scene import GROUP_ENV, KIND_RAILING, Scene, build_bodies
+from .tether import Tether
+from .uav import Quadrotor, UAVState
+
+__all__ = ["StairSim", "MoveResult", "RAY_DIRECTIONS"]
+
+_d = [np.eye(3)[i] * s for i in range(3) for s in (1.0, -1.0)]
+_d += [np.array([sx, sy, sz]) / np.sqrt(3) for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)]
+RAY_DIRECTIONS: np.ndarray = np.array(_d)
+"""(14, 3) unit directions of the UAV's range rays: +-x, +-y, +-z, then the 8 diagonals."""
+RAY_RANGE = 2.0
+_OPPOSITE_PAIRS = [(0, 1), (2, 3), (4, 5)] + [(6 + i, 13 - i) for i in range(4)]
+
+
+@dataclass
+class MoveResult:
+    reason: str | None
+    """Failure reason, or None when the state was finished."""
+    time: float
+    """Simulated time [s] of the move."""
+
+
+class StairSim:
+    """Physics of one tethered UAV in one scene.
+
+    Parameters
+    ----------
+    cfg : StairConfig
+    scene : Scene, optional
+        Shared geometry (built from ``cfg`` if omitted).
+    gui : bool
+        Connect with p.GUI (needs a display) instead of p.DIRECT.
+    visual : bool
+        Also build visual shapes of the scene (for rendering; slower resets).
+    """
+
+    def __init__(self, cfg: StairConfig, scene: Scene | None = None, gui: bool = False, visual: bool = False):
+        self.cfg = cfg
+        self.scene = scene if scene is not None else Scene(cfg)
+        self.visual = visual or gui
+        self.client = p.connect(p.GUI if gui else p.DIRECT)
+        self.n_sub = cfg.sim.physics_hz // cfg.sim.control_hz
+        if self.n_sub * cfg.sim.control_hz != cfg.sim.physics_hz:
+            raise ValueError("sim.control_hz must divide sim.physics_hz")
+        self.dt_ctrl = 1.0 / cfg.sim.control_hz
+        self.physics_steps = 0
+        self.time = 0.0
+        self.uav: Quadrotor | None = None
+        self.tether: Tether | None = None
+
+    # -- lifecycle ----------------------------------------------------------------------------
+    def close(self) -> None:
+        if self.client is not None and self.client >= 0:
+            try:
+                p.disconnect(physicsClientId=self.client)
+            except p.error:
+                pass
+        self.client = -1
+
+    def reset(self, start_cell, rng: np.random.Generator) -> str | None:
+        """Rebuild the world with the UAV hovering at ``start_cell``; hold there for
+        ``sim.start_hold`` (finishing state 0). Returns a failure reason or None."""
+        cfg, c = self.cfg, self.client
+        p.resetSimulation(physicsClientId=c)
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        p.setTimeStep(1.0 / cfg.sim.physics_hz, physicsClientId=c)
+        p.setPhysicsEngineParameter(
+            numSolverIterations=cfg.sim.solver_iterations, deterministicOverlappingPairs=1, physicsClientId=c
+        )
+        self.bodies = build_bodies(self.scene, c, visual=self.visual)
+        self.env_ids = set(self.bodies.kind_of)
+        self.railing_ids = set(self.bodies.by_kind.get(KIND_RAILING, []))
+        start = self.scene.cell_centre(start_cell)
+        self.uav = Quadrotor(cfg.uav, c, start)
+        self.tether = (
+            Tether(cfg.tether, c, self.scene.anchor, self.uav.body, start) if cfg.tether.enabled else None
+        )
+        self.ctrl = CascadedPID(cfg.controller, cfg.uav, self.dt_ctrl)
+        self.dist = Disturbances(cfg.disturbances, cfg.uav.mass, cfg.uav.radius, cfg.grid.resolution, rng)
+        self.detector = FailureDetector(cfg.failure, cfg.sim.move_timeout)
+        self.time = 0.0
+        self.target = start.copy()
+        self.prev_move: np.ndarray | None = None
+        self.n_contacts = 0
+        self.ranges = np.full(len(RAY_DIRECTIONS), RAY_RANGE)
+        self.state = self.uav.state()
+        self.est_pos = self.state.pos.copy()
+        self.est_vel = self.state.vel.copy()
+        # Let the chain settle with the UAV held (no disturbances), then hover at s_0.
+        for _ in range(int(0.25 * cfg.sim.control_hz)):
+            p.resetBasePositionAndOrientation(self.uav.body, start.tolist(), [0, 0, 0, 1], physicsClientId=c)
+            p.resetBaseVelocity(self.uav.body, [0, 0, 0], [0, 0, 0], physicsClientId=c)
+            if self.tether is not None:
+                self.tether.update(start, self.dt_ctrl)
+            for _ in range(self.n_sub):
+                p.stepSimulation(physicsClientId=c)
+        self.physics_steps = 0
+        self.detector.start_move()
+        return self._hold(start, start, cfg.sim.start_hold, require_finish=False)
+
+    # -- moves ----------------------------------------------------------------------------------
+    def fly_to(self, cell) -> MoveResult:
+        """Fly from the current target state to ``cell`` (any cell, viable or not)."""
+        goal = self.scene.cell_centre(cell)
+        start = self.target.copy()
+        move = goal - start
+        self.dist.start_move(self.prev_move, move)
+        self.prev_move = move
+        self.detector.start_move()
+        t0 = self.time
+        length = float(np.linalg.norm(move))
+        duration = max(1.875 * length / self.cfg.sim.cruise_speed, 0.2)
+        self.target = goal
+        reason = self._follow(start, goal, duration)
+        if reason is None:
+            reason = self._hold(start, goal, self.cfg.sim.move_timeout, require_finish=True)
+        return MoveResult(reason, self.time - t0)
+
+    def _follow(self, a: np.ndarray, b: np.ndarray, duration: float) -> str | None:
+        d = b - a
+        n = max(1, int(round(duration / self.dt_ctrl)))
+        for k in range(1, n + 1):
+            s = k / n
+            # Minimum-jerk profile: position, velocity and acceleration feed-forward.
+            pos = 10 * s**3 - 15 * s**4 + 6 * s**5
+            vel = (30 * s**2 - 60 * s**3 + 30 * s**4) / duration
+            acc = (60 * s - 180 * s**2 + 120 * s**3) / duration**2
+            reason = self._control_step(a + pos * d, vel * d, acc * d)
+            if reason is not None:
+                return reason
+        return None
+
+    def _hold(self, a: np.ndarray, b: np.ndarray, limit: float, require_finish: bool) -> str | None:
+        tol, vtol = self.cfg.sim.reach_tolerance, self.cfg.sim.settle_speed
+        t = 0.0
+        while True:
+            reason = self._control_step(b, np.zeros(3), np.zeros(3))
+            if reason is not None:
+                return reason
+            t += self.dt_ctrl
+            st = self.state
+            if require_finish:
+                if np.linalg.norm(st.pos - b) < tol and np.linalg.norm(st.vel) < vtol:
+                    return None
+            elif t >= limit:
+                return None
+
+    # -- one control step ----------------------------------------------------------------------
+    def _sense(self, st: UAVState) -> tuple[float, float, float]:
+        """Clearance [m], narrowest gap [m] and camera visibility [0, 1] from the real scene."""
+        r = self.cfg.uav.radius
+        pos = st.pos
+        cam = self.scene.camera
+        offs = np.array([[0, 0, 0], [r, 0, 0], [-r, 0, 0], [0, r, 0], [0, -r, 0]], float)
+        froms = [pos.tolist()] * len(RAY_DIRECTIONS) + [cam.tolist()] * len(offs)
+        tos = [(pos + RAY_RANGE * u).tolist() for u in RAY_DIRECTIONS] + [(pos + o).tolist() for o in offs]
+        hits = p.rayTestBatch(froms, tos, collisionFilterMask=GROUP_ENV, physicsClientId=self.client)
+        frac = np.array([h[2] if h[0] >= 0 else 1.0 for h in hits])
+        self.ranges = frac[: len(RAY_DIRECTIONS)] * RAY_RANGE
+        visibility = float(np.mean(frac[len(RAY_DIRECTIONS):] >= 0.999))
+        gap = min(self.ranges[i] + self.ranges[j] for i, j in _OPPOSITE_PAIRS)
+        clearance = self.scene.clearance(pos) - r
+        return clearance, gap, visibility
+
+    def _control_step(self, ref_pos, ref_vel, ref_acc) -> str | None:
+        c, cfg = self.client, self.cfg
+        st = self.uav.state()
+        self.state = st
+        clearance, gap, vis = self._sense(st)
+        teth = self.tether
+        touching: list[int] = []
+        contacts = p.getContactPoints(physicsClientId=c)
+        uav_kinds: set[str] = set()
+        for cp in contacts:
+            a, b = cp[1], cp[2]
+            if a == self.uav.body or b == self.uav.body:
+                other = b if a == self.uav.body else a
+                if other in self.env_ids:
+                    uav_kinds.add("railing" if other in self.railing_ids else "wall")
+        if teth is not None:
+            touching = teth.contacts(contacts, self.env_ids)
+            new, freed = self.dist.snag_draws(touching, list(teth.snags), self.dt_ctrl)
+            for link in freed:
+                teth.release(link)
+            for link in new:
+                teth.snag(link)
+        self.n_contacts = len(touching)
+        to_anchor = self.scene.anchor - st.pos
+        to_anchor /= max(np.linalg.norm(to_anchor), 1e-9)
+        tl = teth.length if teth is not None else 0.0
+        dist = self.dist.step(self.dt_ctrl, clearance, gap, vis, self.n_contacts, tl, to_anchor)
+        self.est_pos = st.pos + dist.loc_error
+        self.est_vel = st.vel + dist.vel_error
+        out = self.ctrl.compute(self.est_pos, self.est_vel, st.rot, st.omega_body, ref_pos, ref_vel, ref_acc)
+        self.uav.set_command(out.thrust, out.torque, st, dist.force, dist.torque)
+        if teth is not None:
+            teth.update(st.pos, self.dt_ctrl)
+        for _ in range(self.n_sub):
+            self.uav.apply()
+            p.stepSimulation(physicsClientId=c)
+        self.physics_steps += self.n_sub
+        self.time += self.dt_ctrl
+        track = float(np.linalg.norm(st.pos - np.asarray(ref_pos)))
+        snagged = bool(teth is not None and teth.snags)
+        return self.detector.update(self.dt_ctrl, uav_kinds, st.tilt, track, snagged, bool(touching))

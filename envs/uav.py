@@ -1,0 +1,90 @@
+"""Quadrotor rigid body in pybullet, driven by collective thrust and body torques.
+
+The airframe is one base body: a sphere of ``uav.radius`` for collisions (rotor guards;
+the planning grid is inflated by the same radius) with a flat cross as its visual, and
+the configured mass and principal inertia. Rotor dynamics are not modelled: the
+controller's thrust and torques are applied directly, every physics step, with
+``applyExternalForce`` / ``applyExternalTorque`` in WORLD_FRAME (forces at the current
+centre of mass; pybullet clears external forces after each ``stepSimulation``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from .config import UAVConfig
+from .controller import quat_to_matrix
+from .scene import GROUP_ENV, GROUP_UAV
+
+__all__ = ["Quadrotor", "UAVState"]
+
+
+@dataclass
+class UAVState:
+    pos: np.ndarray
+    """Position [m], world."""
+    vel: np.ndarray
+    """Velocity [m/s], world."""
+    rot: np.ndarray
+    """Attitude (3x3, body -> world)."""
+    omega_body: np.ndarray
+    """Angular velocity [rad/s], body frame."""
+
+    @property
+    def tilt(self) -> float:
+        """Angle [rad] between the body z axis and the world z axis."""
+        return float(np.arccos(np.clip(self.rot[2, 2], -1.0, 1.0)))
+
+
+class Quadrotor:
+    """A quadrotor body in the pybullet client ``client``."""
+
+    def __init__(self, cfg: UAVConfig, client: int, position):
+        self.cfg = cfg
+        self.client = client
+        col = p.createCollisionShape(p.GEOM_SPHERE, radius=cfg.radius, physicsClientId=client)
+        r = cfg.radius
+        vis = p.createVisualShapeArray(
+            shapeTypes=[p.GEOM_BOX, p.GEOM_BOX, p.GEOM_BOX],
+            halfExtents=[[r, 0.012, 0.01], [0.012, r, 0.01], [0.04, 0.04, 0.025]],
+            rgbaColors=[[0.1, 0.1, 0.1, 1], [0.1, 0.1, 0.1, 1], [0.9, 0.1, 0.1, 1]],
+            visualFramePositions=[[0, 0, 0]] * 3,
+            physicsClientId=client,
+        )
+        self.body = p.createMultiBody(
+            baseMass=cfg.mass, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
+            basePosition=list(map(float, position)), physicsClientId=client,
+        )
+        p.changeDynamics(
+            self.body, -1, localInertiaDiagonal=list(cfg.inertia), linearDamping=0.0, angularDamping=0.0,
+            lateralFriction=0.5, restitution=0.1, physicsClientId=client,
+        )
+        p.setCollisionFilterGroupMask(self.body, -1, GROUP_UAV, GROUP_ENV, physicsClientId=client)
+        self._force = np.zeros(3)
+        self._torque = np.zeros(3)
+
+    def state(self) -> UAVState:
+        pos, quat = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
+        vel, omega = p.getBaseVelocity(self.body, physicsClientId=self.client)
+        rot = quat_to_matrix(quat)
+        return UAVState(np.asarray(pos), np.asarray(vel), rot, rot.T @ np.asarray(omega))
+
+    def set_command(self, thrust: float, torque_body, state: UAVState, ext_force=None, ext_torque=None) -> None:
+        """Hold thrust/torques (plus external disturbance force/torque, world) until the next call."""
+        f = state.rot[:, 2] * thrust - self.cfg.drag * state.vel
+        t = state.rot @ np.asarray(torque_body, float)
+        if ext_force is not None:
+            f = f + ext_force
+        if ext_torque is not None:
+            t = t + ext_torque
+        self._force = f.tolist()
+        self._torque = t.tolist()
+
+    def apply(self) -> None:
+        """Apply the held command for one physics step (call before each stepSimulation)."""
+        pos, _ = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
+        p.applyExternalForce(self.body, -1, self._force, pos, p.WORLD_FRAME, physicsClientId=self.client)
+        p.applyExternalTorque(self.body, -1, self._torque, p.WORLD_FRAME, physicsClientId=self.client)

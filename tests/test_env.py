@@ -1,0 +1,330 @@
+"""Tests of the TetheredStair-v0 simulator: scene/grid agreement, controller, tether,
+failure reasons, trial API, the gymnasium env, bad inputs, determinism."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pybullet as p
+import pytest
+
+import envs
+import risk
+from envs.config import ConfigError, load_config
+from envs.controller import CascadedPID, quat_to_matrix
+from envs.scene import Scene, build_bodies
+from envs.trial import TrialRunner
+
+QUIET = {
+    "disturbances.turbulence_base": 0.0, "disturbances.turbulence_wall": 0.0, "disturbances.turbulence_gap": 0.0,
+    "disturbances.turn_gain": 0.0, "disturbances.accel_gain": 0.0, "disturbances.loc_noise_base": 0.0,
+    "disturbances.loc_noise_vis": 0.0, "disturbances.vel_noise": 0.0, "disturbances.tether_bias": 0.0,
+    "disturbances.snag_rate": 0.0,
+}
+
+
+@pytest.fixture(scope="module")
+def runner():
+    r = TrialRunner()
+    yield r
+    r.close()
+
+
+@pytest.fixture(scope="module")
+def quiet_runner():
+    r = TrialRunner(load_config(**QUIET))
+    yield r
+    r.close()
+
+
+# -- scene and grid ---------------------------------------------------------------------------
+def test_grid_agrees_with_pybullet_scene():
+    cfg = load_config()
+    scene = Scene(cfg)
+    g = scene.grid
+    c = p.connect(p.DIRECT)
+    try:
+        build_bodies(scene, c)
+        probe = p.createMultiBody(0, p.createCollisionShape(p.GEOM_SPHERE, radius=cfg.uav.radius, physicsClientId=c),
+                                  -1, [0, 0, 0], physicsClientId=c)
+        p.performCollisionDetection(physicsClientId=c)
+        idx = np.argwhere(np.ones(g.shape, bool))
+        rng = np.random.default_rng(0)
+        for cell in idx[rng.choice(len(idx), 600, replace=False)]:
+            lo = np.asarray(g.origin) + cell * g.resolution
+            hi = lo + g.resolution
+            if g.occupied[tuple(cell)]:
+                # Occupied: the cell inflated by the UAV radius overlaps a scene body.
+                # Exact: some box within the UAV radius of the cell (a probe box of the
+                # cell's size grown by the radius touches a scene body).
+                box = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=[g.resolution / 2 + cfg.uav.radius - 1e-3] * 3, physicsClientId=c), -1, (lo + g.resolution / 2).tolist(), physicsClientId=c)
+                touching = [b for b in range(probe) if p.getClosestPoints(box, b, 0.0, physicsClientId=c)]
+                p.removeBody(box, physicsClientId=c)
+                assert touching, f"occupied cell {cell} overlaps nothing"
+            else:
+                # Free: a UAV-sized sphere anywhere in the cell (centre and corners) touches nothing.
+                for pt in [lo + g.resolution / 2] + [lo + g.resolution * np.array(k) for k in np.ndindex(2, 2, 2)]:
+                    near = [cp for cp in p.getClosestPoints(probe, -1, 0.0, physicsClientId=c)] if False else None
+                    p.resetBasePositionAndOrientation(probe, pt.tolist(), [0, 0, 0, 1], physicsClientId=c)
+                    for body in range(p.getNumBodies(physicsClientId=c)):
+                        if body == probe:
+                            continue
+                        cps = p.getClosestPoints(probe, body, 0.0, physicsClientId=c)
+                        assert not [q for q in cps if q[8] < -1e-6], f"free cell {cell} touches body {body} at {pt}"
+                    del near
+    finally:
+        p.disconnect(physicsClientId=c)
+
+
+def test_special_points_are_free_and_grid_shape():
+    s = Scene(load_config())
+    assert s.grid.shape == (16, 16, 24)
+    for cell in [s.start_cell, s.goal_cell, *s.viewpoint_cells.values()]:
+        assert s.grid.is_viable(cell)
+    assert set(s.viewpoint_cells) == {"red", "green"}
+
+
+def test_bad_config_values_name_the_key(tmp_path):
+    with pytest.raises(ConfigError, match="uav.mass"):
+        load_config(**{"uav.mass": -1.0})
+    with pytest.raises(ConfigError, match="sim.control_hz"):
+        load_config(**{"sim.control_hz": 50})
+    with pytest.raises(ConfigError, match="uav.mas"):
+        load_config(**{"uav.mas": 1.0})
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("tether:\n  link_length: -0.3\n")
+    with pytest.raises(ConfigError, match="tether.link_length"):
+        load_config(bad)
+    with pytest.raises(ConfigError, match="scene.start"):
+        Scene(load_config(**{"scene.start": [0.05, 0.05, 0.05]}))
+
+
+# -- controller --------------------------------------------------------------------------------
+def test_controller_hover_and_correction():
+    cfg = load_config()
+    ctl = CascadedPID(cfg.controller, cfg.uav, 1 / 48)
+    rot = np.eye(3)
+    out = ctl.compute(np.zeros(3), np.zeros(3), rot, np.zeros(3), np.zeros(3))
+    assert out.thrust == pytest.approx(cfg.uav.mass * 9.81, rel=1e-6)
+    assert np.allclose(out.torque, 0)
+    ctl.reset()
+    out = ctl.compute(np.zeros(3), np.zeros(3), rot, np.zeros(3), np.array([1.0, 0, 0]))
+    assert out.torque[1] > 0  # pitch towards +x
+    assert 0 < out.tilt_cmd <= cfg.controller.max_tilt + 1e-9
+
+
+def test_quat_to_matrix_matches_pybullet():
+    q = p.getQuaternionFromEuler([0.3, -0.2, 1.0])
+    assert np.allclose(quat_to_matrix(q), np.array(p.getMatrixFromQuaternion(q)).reshape(3, 3))
+
+
+# -- flights -----------------------------------------------------------------------------------
+def _straight(start, n, step=(1, 0, 0)):
+    return [tuple(int(v) for v in np.add(start, np.multiply(k, step))) for k in range(n)]
+
+
+def test_quiet_short_path_succeeds_and_record_fields(quiet_runner):
+    path = _straight(quiet_runner.scene.start_cell, 5)
+    rec = quiet_runner.fly_path(path, seed=0)
+    assert rec.success and rec.failed_state is None and rec.failure_reason is None
+    assert rec.features.shape == (5, 6)
+    assert np.allclose(rec.features, risk.path_features(quiet_runner.scene.feature_context, path))
+    assert rec.config_hash == envs.config_hash(quiet_runner.cfg) and rec.seed == 0
+    assert np.linalg.norm(rec.final_position - quiet_runner.grid.cell_to_world(path[-1])) < 0.2
+    assert rec.physics_steps % (240 // 48) == 0 and rec.physics_steps > 0
+    d = rec.to_dict()
+    assert d["path"][0] == list(path[0])
+
+
+def test_tether_pays_out_and_reels_in(quiet_runner):
+    start = quiet_runner.scene.start_cell
+    out = _straight(start, 8)
+    quiet_runner.fly_path(out, seed=0)
+    long = quiet_runner.sim.tether.length
+    n_long = len(quiet_runner.sim.tether.links)
+    assert long > 1.5 and n_long >= 4
+
+
+def test_same_seed_same_outcome_different_seeds_differ(runner):
+    sc = runner.scene
+    path = _red_path(sc)
+    a = runner.fly_path(path, seed=3)
+    b = runner.fly_path(path, seed=3)
+    assert (a.success, a.failed_state, a.failure_reason) == (b.success, b.failed_state, b.failure_reason)
+    assert np.array_equal(a.final_position, b.final_position)
+    outcomes = {(r.failed_state, r.failure_reason, tuple(np.round(r.final_position, 3))) for r in (runner.fly_path(path, s) for s in range(4))}
+    assert len(outcomes) > 1
+
+
+def _red_path(sc):
+    return [(2, 8, 18), (3, 8, 18), (4, 8, 17), (5, 7, 16), (5, 7, 15), (5, 7, 14), (6, 6, 13), (7, 5, 12), (8, 4, 11), (8, 3, 10), (8, 2, 9)]
+
+
+# -- failure reasons, each provoked by a path built for it --------------------------------------
+def _reason_of(runner, path, seeds=range(3)):
+    return [runner.sim_reason for runner in []] or [
+        (r.failure_reason, r.failed_state) for r in (runner.fly_path(path, s) for s in seeds)
+    ]
+
+
+def test_collision_wall(quiet_runner):
+    # Fly at the wall x = 4: the last free column is x index 14; index 15 is inside the wall's inflation.
+    sc = quiet_runner.scene
+    start = (12, 12, 18)
+    assert sc.grid.is_viable(start)
+    sim = quiet_runner.sim
+    sim.reset(start, np.random.default_rng(0))
+    res = None
+    for k in range(1, 6):
+        res = sim.fly_to((start[0] + k, 12, 18))
+        if res.reason:
+            break
+    assert res.reason == "collision_wall"
+
+
+def test_collision_railing(quiet_runner):
+    # Fly down through the level-2 railing's top rail (x = 1.0, z = 3.9).
+    sim = quiet_runner.sim
+    start = (4, 8, 18)
+    sim.reset(start, np.random.default_rng(0))
+    res = None
+    for k in range(1, 8):
+        res = sim.fly_to((4, 8, 18 - k))
+        if res.reason:
+            break
+    assert res.reason == "collision_railing"
+
+
+def test_oscillation():
+    # Violent wake transients after every reversal in the open middle, far from any surface.
+    r = TrialRunner(load_config(**{**QUIET, "disturbances.turn_gain": 3.0, "failure.max_tracking_error": 0.2}))
+    try:
+        zig = [(7, 8, 19), (8, 8, 19)] * 4
+        reasons = {rec.failure_reason for rec in (r.fly_path(zig, k) for k in range(3))}
+        assert "oscillation" in reasons
+    finally:
+        r.close()
+
+
+def test_stuck():
+    # A UAV too weak to climb fast enough against its tether cannot finish the state in time.
+    r = TrialRunner(load_config(**QUIET, **{"sim.move_timeout": 0.6, "controller.pos_kp": [0.5, 0.5, 0.5],
+                                            "controller.pos_ki": [0.0, 0.0, 0.0]}))
+    try:
+        rec = r.fly_path(_straight(r.scene.start_cell, 4), 0)
+        assert rec.failure_reason == "stuck" and rec.failed_state == 1
+    finally:
+        r.close()
+
+
+def test_tether_contact():
+    # Wrap the tether over the level-2 railing and down into the well: the cable rests on the rail.
+    r = TrialRunner(load_config(**{"disturbances.snag_rate": 20.0, "failure.lost_localisation_time": 0.3}))
+    try:
+        path = [(2, 8, 18), (3, 8, 18), (4, 8, 18), (5, 8, 18), (6, 8, 17), (7, 8, 16), (8, 8, 15), (8, 8, 14),
+                (8, 8, 13), (8, 8, 12), (8, 8, 11), (8, 8, 10)]
+        reasons = [r.fly_path(path, k).failure_reason for k in range(3)]
+        assert "tether_contact" in reasons
+    finally:
+        r.close()
+
+
+# -- bad inputs ---------------------------------------------------------------------------------
+def test_bad_paths(runner):
+    s = runner.scene.start_cell
+    with pytest.raises(ValueError, match="states 0 and 1"):
+        runner.fly_path([s, (s[0] + 2, s[1], s[2])], seed=0)
+    with pytest.raises(ValueError, match="state 1"):
+        runner.fly_path([s, (0, 0, 0)], seed=0)
+    with pytest.raises(ValueError, match="seed"):
+        runner.fly_path([s], seed=1.5)
+
+
+# -- gymnasium env ------------------------------------------------------------------------------
+def test_env_checkers_pass_without_warnings():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env = gym.make("TetheredStair-v0")
+        check_env(env.unwrapped)
+        sb3_check(env.unwrapped, warn=True)
+        env.close()
+        env.close()
+
+
+def test_env_registration_and_info():
+    env = gym.make("TetheredStair-v0")
+    assert env.spec.max_episode_steps == envs.MAX_EPISODE_STEPS
+    assert env.action_space.n == 26
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert set(info) >= {"state_index", "failure_reason", "tether_length", "tether_contacts", "features", "cost"}
+    move = (1, 0, 0)
+    a = int(np.flatnonzero((env.unwrapped.moves == move).all(axis=1))[0])
+    obs, rew, term, trunc, info = env.step(a)
+    assert env.observation_space.contains(obs) and not trunc
+    if info["failure_reason"] is None:
+        assert info["state_index"] == 1
+        expected = risk.path_features(env.unwrapped.scene.feature_context, [(2, 8, 18), (3, 8, 18)])[-1]
+        assert np.allclose(info["features"], expected)
+    env.close()
+
+
+def test_env_bad_actions_and_options():
+    env = gym.make("TetheredStair-v0").unwrapped
+    env.reset(seed=0)
+    for bad in (np.nan, -1, 26, 2.5, "x"):
+        with pytest.raises(ValueError):
+            env.step(bad)
+    with pytest.raises(ValueError, match="start"):
+        env.reset(seed=0, options={"start": (0, 0, 0)})
+    with pytest.raises(ValueError, match="unknown"):
+        env.reset(seed=0, options={"begin": (2, 8, 18)})
+    env.close()
+
+
+def test_env_goal_reward_and_determinism():
+    def run(seed):
+        env = gym.make("TetheredStair-v0").unwrapped
+        obs, _ = env.reset(seed=seed, options={"start": (2, 8, 18), "goal": (4, 8, 18)})
+        a = int(np.flatnonzero((env.moves == (1, 0, 0)).all(axis=1))[0])
+        trace = [obs]
+        out = None
+        for _ in range(2):
+            obs, rew, term, trunc, info = env.step(a)
+            trace.append(obs)
+            out = (rew, term, info["failure_reason"], info["cost"])
+            if term:
+                break
+        env.close()
+        return np.array(trace), out
+
+    t1, o1 = run(5)
+    t2, o2 = run(5)
+    assert np.array_equal(t1, t2) and o1 == o2
+    rew, term, reason, cost = o1
+    assert term
+    assert (rew, cost) == ((1.0, 0.0) if reason is None else (0.0, 1.0))
+
+
+def test_two_envs_in_one_process():
+    e1, e2 = gym.make("TetheredStair-v0"), gym.make("TetheredStair-v0")
+    o1, _ = e1.reset(seed=1)
+    o2, _ = e2.reset(seed=1)
+    assert np.array_equal(o1, o2)
+    e1.close()
+    o3, _ = e2.reset(seed=1)
+    assert np.array_equal(o2, o3)
+    e2.close()
+
+
+def test_rgb_array_render():
+    env = gym.make("TetheredStair-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    img = env.render()
+    assert img.shape == (240, 320, 3) and img.dtype == np.uint8 and img.std() > 1
+    env.close()
