@@ -188,7 +188,7 @@ class StairSim:
         return clearance, gap, visibility
 
     def _control_step(self, ref_pos, ref_vel, ref_acc) -> str | None:
-        c, cfg = self.client, self.cfg
+        c = self.client
         st = self.uav.state()
         self.state = st
         clearance, gap, vis = self._sense(st)

@@ -54,7 +54,6 @@ def test_grid_agrees_with_pybullet_scene():
         rng = np.random.default_rng(0)
         for cell in idx[rng.choice(len(idx), 600, replace=False)]:
             lo = np.asarray(g.origin) + cell * g.resolution
-            hi = lo + g.resolution
             if g.occupied[tuple(cell)]:
                 # Occupied: the cell inflated by the UAV radius overlaps a scene body.
                 # Exact: some box within the UAV radius of the cell (a probe box of the
