@@ -49,12 +49,15 @@ class TrialBatch:
         Index j of the failing state, -1 for a success.
     cause : (N, K) bool tensor
         Elements the failure reason points to (all True when unknown or on success).
+    full_mask : (N, L) bool tensor
+        True for every state of the commanded path (what a predictor sees beforehand).
     """
 
     features: torch.Tensor
     mask: torch.Tensor
     fail_index: torch.Tensor
     cause: torch.Tensor
+    full_mask: torch.Tensor
 
     @classmethod
     def from_trials(
@@ -84,12 +87,14 @@ class TrialBatch:
             if j is not None and not (0 <= j < len(f)):
                 raise ValueError(f"trial {t}: failing state {j} outside 0..{len(f) - 1}")
             lengths.append(len(f) if j is None else j + 1)
-        lmax = max(lengths)
+        lmax = max(len(f) for f in features)
         feats = np.zeros((n, lmax, n_features), dtype=np.float32)
         mask = np.zeros((n, lmax), dtype=bool)
+        full = np.zeros((n, lmax), dtype=bool)
         for t, (f, ln) in enumerate(zip(features, lengths)):
-            feats[t, :ln] = np.asarray(f)[:ln]
+            feats[t, : len(f)] = np.asarray(f)
             mask[t, :ln] = True
+            full[t, : len(f)] = True
         fi = np.array([-1 if j is None else j for j in fail_index], dtype=np.int64)
         cause = np.ones((n, n_features), dtype=bool)
         if causes is not None:
@@ -97,14 +102,23 @@ class TrialBatch:
                 if c is not None and fi[t] >= 0:
                     cause[t] = False
                     cause[t, list(c)] = True
-        return cls(torch.from_numpy(feats), torch.from_numpy(mask), torch.from_numpy(fi), torch.from_numpy(cause))
+        return cls(
+            torch.from_numpy(feats), torch.from_numpy(mask), torch.from_numpy(fi), torch.from_numpy(cause),
+            torch.from_numpy(full),
+        )
 
     def __len__(self) -> int:
         return int(self.features.shape[0])
 
     def subset(self, idx) -> TrialBatch:
         idx = torch.as_tensor(np.asarray(idx), dtype=torch.long)
-        return TrialBatch(self.features[idx], self.mask[idx], self.fail_index[idx], self.cause[idx])
+        return TrialBatch(
+            self.features[idx], self.mask[idx], self.fail_index[idx], self.cause[idx], self.full_mask[idx]
+        )
+
+    @property
+    def failed(self) -> torch.Tensor:
+        return self.fail_index >= 0
 
 
 def trial_log_likelihood(log_surv: torch.Tensor, batch: TrialBatch) -> torch.Tensor:
@@ -124,15 +138,35 @@ def trial_log_likelihood(log_surv: torch.Tensor, batch: TrialBatch) -> torch.Ten
     return ll + torch.where(failed, fail_term, torch.zeros_like(ll))
 
 
-class _Head(nn.Module):
-    def __init__(self, hidden: int):
-        super().__init__()
-        self.net = nn.Sequential(nn.Linear(1, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(), nn.Linear(hidden, 1))
-        # Start near small risks (r ~ 0.02), as the paper's tables suggest.
-        nn.init.constant_(self.net[-1].bias, -4.0)
+class _Heads(nn.Module):
+    """K independent MLP heads 1 -> H -> H -> 1 (tanh), evaluated together with batched
+    matrix products: head k only ever sees column k, the parameters are not shared."""
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x.unsqueeze(-1)).squeeze(-1)
+    def __init__(self, k: int, hidden: int):
+        super().__init__()
+
+        def uniform(*shape, fan_in):
+            bound = 1.0 / np.sqrt(fan_in)
+            return nn.Parameter(torch.empty(*shape).uniform_(-bound, bound))
+
+        self.w1, self.b1 = uniform(k, 1, hidden, fan_in=1), uniform(k, 1, hidden, fan_in=1)
+        self.w2, self.b2 = uniform(k, hidden, hidden, fan_in=hidden), uniform(k, 1, hidden, fan_in=hidden)
+        self.w3 = uniform(k, hidden, 1, fan_in=hidden)
+        # Start near small risks (r ~ 0.02), as the paper's tables suggest.
+        self.b3 = nn.Parameter(torch.full((k, 1, 1), -4.0))
+
+    def forward(self, x: torch.Tensor, only: int | None = None) -> torch.Tensor:
+        """Logits for (S, K) inputs -> (S, K); with ``only=k``, (S,) inputs of head k."""
+        if only is not None:
+            sl = slice(only, only + 1)
+            xk = x.reshape(1, -1, 1)
+        else:
+            sl = slice(None)
+            xk = x.T.unsqueeze(-1)  # (K, S, 1)
+        h = torch.tanh(torch.baddbmm(self.b1[sl], xk, self.w1[sl]))
+        h = torch.tanh(torch.baddbmm(self.b2[sl], h, self.w2[sl]))
+        z = torch.baddbmm(self.b3[sl], h, self.w3[sl]).squeeze(-1)  # (K or 1, S)
+        return z[0] if only is not None else z.T
 
 
 class LearnedRisk(nn.Module):
@@ -155,22 +189,47 @@ class LearnedRisk(nn.Module):
         self.feature_names = tuple(feature_names)
         self.hidden = int(hidden)
         k = len(self.feature_names)
-        self.heads = nn.ModuleList([_Head(self.hidden) for _ in range(k)])
+        self.heads = _Heads(k, self.hidden)
         self.register_buffer("mean", torch.as_tensor(np.zeros(k) if mean is None else mean, dtype=torch.float32))
         self.register_buffer("std", torch.as_tensor(np.ones(k) if std is None else std, dtype=torch.float32))
         self.config = dict(config or {})
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
+        """Logits z_k (r_k = sigmoid(z_k)) for features of shape (..., K)."""
         x = (features - self.mean) / self.std
-        return torch.stack([h(x[..., k]) for k, h in enumerate(self.heads)], dim=-1)
+        flat = x.reshape(-1, x.shape[-1])
+        return self.heads(flat).reshape(x.shape)
 
-    def log_survival(self, features: torch.Tensor) -> torch.Tensor:
-        """log(1 - r_k), shape like ``features``."""
-        return F.logsigmoid(-self(features))
+    def log_survival(self, features: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """log(1 - r_k), shape like ``features``; with ``mask`` (..., ) only masked states are
+        evaluated (the others are 0), which skips the padding of a batch."""
+        if mask is None:
+            return F.logsigmoid(-self(features))
+        out = torch.zeros_like(features)
+        out[mask] = F.logsigmoid(-self(features[mask]))
+        return out
 
     def nll(self, batch: TrialBatch) -> torch.Tensor:
-        """Mean negative log likelihood per trial."""
-        return -trial_log_likelihood(self.log_survival(batch.features), batch).mean()
+        """Mean negative log likelihood per trial (Eq. 1-3 model)."""
+        return -trial_log_likelihood(self.log_survival(batch.features, batch.mask), batch).mean()
+
+    def path_risk(self, batch: TrialBatch) -> torch.Tensor:
+        """Eq. 3 risk of each trial's whole commanded path, shape (N,)."""
+        ls = self.log_survival(batch.features, batch.full_mask).sum(dim=(1, 2))
+        return -torch.expm1(ls)
+
+    def additive_path_risk(self, batch: TrialBatch) -> torch.Tensor:
+        """The conventional additive risk sum_i sum_k r_k of each whole path, clipped to [0, 1)."""
+        r = torch.zeros_like(batch.features)
+        r[batch.full_mask] = torch.sigmoid(self(batch.features[batch.full_mask]))
+        return r.sum(dim=(1, 2)).clamp(1e-6, 1 - 1e-6)
+
+    def additive_nll(self, batch: TrialBatch) -> torch.Tensor:
+        """Binary cross-entropy of the additive path risk against the path outcome."""
+        return F.binary_cross_entropy(self.additive_path_risk(batch), batch.failed.to(torch.float32))
+
+    def objective(self, batch: TrialBatch, kind: str) -> torch.Tensor:
+        return self.nll(batch) if kind == "eq3" else self.additive_nll(batch)
 
     # -- numpy side ---------------------------------------------------------------------------
     def curve(self, name: str):
@@ -178,13 +237,13 @@ class LearnedRisk(nn.Module):
         if name not in self.feature_names:
             raise ValueError(f"model has no head {name!r}; heads: {self.feature_names}")
         k = self.feature_names.index(name)
-        head, mu, sd = self.heads[k], float(self.mean[k]), float(self.std[k])
+        mu, sd = float(self.mean[k]), float(self.std[k])
 
         def r(x):
             arr = np.asarray(x, dtype=np.float32)
             flat = torch.from_numpy(np.ascontiguousarray(arr.reshape(-1)))
             with torch.no_grad():
-                z = head((flat - mu) / sd)
+                z = self.heads((flat - mu) / sd, only=k)
             out = torch.sigmoid(z.double()).numpy().clip(0.0, 1.0 - 1e-9).reshape(arr.shape)
             return float(out) if out.ndim == 0 else out
 
@@ -271,45 +330,60 @@ def fit_learned_risk(
     batch_size: int = 4096,
     seed: int = 0,
     config: dict | None = None,
+    objective: str = "eq3",
 ) -> FitResult:
-    """Maximum-likelihood fit with Adam and early stopping on the validation NLL.
+    """Maximum-likelihood fit with Adam and early stopping on the validation loss.
 
+    ``objective="eq3"`` fits the paper's model (the likelihood above); ``"additive"`` fits
+    the same heads as the conventional additive risk (path risk = sum of r_k, clipped),
+    by binary cross-entropy on path outcomes: the baseline the paper argues against.
     Deterministic for a given seed (CPU). The best validation state is returned.
     """
+    if objective not in ("eq3", "additive"):
+        raise ValueError(f"objective must be 'eq3' or 'additive', got {objective!r}")
     if len(train) == 0 or len(val) == 0:
         raise ValueError("train and validation sets must both hold at least one trial")
-    torch.manual_seed(seed)
-    gen = torch.Generator().manual_seed(seed)
-    m = train.mask.unsqueeze(-1)
-    flat = train.features[m.expand_as(train.features)].reshape(-1, train.features.shape[-1])
-    mean = flat.mean(0)
-    std = flat.std(0).clamp(min=1e-3)
-    model = LearnedRisk(feature_names, hidden=hidden, mean=mean.numpy(), std=std.numpy(), config=config)
-    opt = torch.optim.Adam(model.parameters(), lr=lr)
-    best, best_state, bad, hist = float("inf"), None, 0, []
-    epoch = 0
-    for epoch in range(1, max_epochs + 1):  # noqa: B007 - read after the loop
-        model.train()
-        perm = torch.randperm(len(train), generator=gen)
-        for lo in range(0, len(train), batch_size):
-            b = train.subset(perm[lo : lo + batch_size])
-            opt.zero_grad()
-            loss = model.nll(b)
-            loss.backward()
-            opt.step()
+    # One thread: small batched matrix products gain little from more, lose a lot when the
+    # cores are shared, and a single thread keeps the reductions' order (determinism).
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        torch.manual_seed(seed)
+        gen = torch.Generator().manual_seed(seed)
+        flat = train.features[train.full_mask]
+        mean = flat.mean(0)
+        std = flat.std(0).clamp(min=1e-3)
+        model = LearnedRisk(feature_names, hidden=hidden, mean=mean.numpy(), std=std.numpy(), config=config)
+        opt = torch.optim.Adam(model.parameters(), lr=lr)
+        best, best_state, bad, hist = float("inf"), None, 0, []
+        epoch = 0
+        for epoch in range(1, max_epochs + 1):  # noqa: B007 - read after the loop
+            model.train()
+            perm = torch.randperm(len(train), generator=gen)
+            total = 0.0
+            for lo in range(0, len(train), batch_size):
+                idx = perm[lo : lo + batch_size]
+                b = train.subset(idx)
+                opt.zero_grad()
+                loss = model.objective(b, objective)
+                loss.backward()
+                opt.step()
+                total += float(loss.detach()) * len(idx)
+            model.eval()
+            with torch.no_grad():
+                va = float(model.objective(val, objective))
+            hist.append((total / len(train), va))  # train: mean over the epoch's steps
+            if va < best - 1e-6:
+                best, bad = va, 0
+                best_state = {k: v.clone() for k, v in model.state_dict().items()}
+            else:
+                bad += 1
+                if bad >= patience:
+                    break
+        model.load_state_dict(best_state)
         model.eval()
         with torch.no_grad():
-            tr, va = float(model.nll(train)), float(model.nll(val))
-        hist.append((tr, va))
-        if va < best - 1e-6:
-            best, bad = va, 0
-            best_state = {k: v.clone() for k, v in model.state_dict().items()}
-        else:
-            bad += 1
-            if bad >= patience:
-                break
-    model.load_state_dict(best_state)
-    model.eval()
-    with torch.no_grad():
-        tr = float(model.nll(train))
+            tr = float(model.objective(train, objective))
+    finally:
+        torch.set_num_threads(threads)
     return FitResult(model, tr, best, epoch, hist)

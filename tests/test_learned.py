@@ -55,29 +55,35 @@ def _simulate(n_trials, seed, curves):
     return TrialBatch.from_trials(feats, fails, causes)
 
 
-@pytest.mark.parametrize("seed", [0])
-def test_recovers_known_curves(seed):
+@pytest.mark.parametrize("mode,tol", [("generic", 0.04), ("cause", 0.06)])
+def test_recovers_known_curves(mode, tol):
+    """Trials drawn from known r_k (independent failures per element, Eq. 1-3) give back
+    those r_k. "generic": the failure's cause is unknown, the likelihood is exact.
+    "cause": the cause is the set of elements that failed at that state; the
+    cause-specific term is exact for one failing element and slightly biased (low) when
+    several fail at once, which these high-risk synthetic curves make common."""
     truth = DEFAULT_CURVES
-    train = _simulate(4000, seed, truth)
-    val = _simulate(1000, seed + 1, truth)
-    res = fit_learned_risk(train, val, max_epochs=120, patience=15, lr=0.03, seed=seed)
+    train = _simulate(8000, 0, truth)
+    val = _simulate(2000, 1, truth)
+    if mode == "generic":
+        train.cause[:] = True
+        val.cause[:] = True
+    res = fit_learned_risk(train, val, seed=0)
     grids = {
         "distance": np.linspace(0.3, 2.4, 30),
         "visibility": np.linspace(0.05, 0.95, 30),
         "action_length": np.linspace(0.1, 1.9, 30),
         "turn": np.linspace(0.1, 3.0, 30),
-        "tether_length": np.linspace(3, 20, 30),
+        "tether_length": np.linspace(3, 15, 30),  # longer tethers are rare in the data
         "tether_contacts": np.array([0.0, 1.0, 2.0]),
     }
     for name, x in grids.items():
         err = np.abs(res.model.curve(name)(x) - truth[name](x)).max()
-        assert err < 0.06, (name, err)
+        assert err < tol, (name, err)
     # the fitted model explains held-out data about as well as the truth does
-    truth_model_nll = -trial_log_likelihood(
-        torch.log1p(-torch.tensor(np.stack([truth[k](val.features[..., i].numpy()) for i, k in enumerate(FEATURE_NAMES)], -1))),
-        val,
-    ).mean()
-    assert res.val_nll < float(truth_model_nll) + 0.01
+    r_true = np.stack([truth[k](val.features[..., i].numpy()) for i, k in enumerate(FEATURE_NAMES)], -1)
+    truth_nll = -trial_log_likelihood(torch.log1p(-torch.tensor(r_true)), val).mean()
+    assert res.val_nll < float(truth_nll) + 0.01
 
 
 def test_fit_is_deterministic():
