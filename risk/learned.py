@@ -32,7 +32,7 @@ from .features import FEATURE_NAMES, FeatureContext
 
 __all__ = ["TrialBatch", "LearnedRisk", "trial_log_likelihood", "FitResult", "fit_learned_risk"]
 
-MODEL_FORMAT = 1
+MODEL_FORMAT = 2  # 2: batched heads (w1..b3 of shape (K, ., .))
 
 
 @dataclass
@@ -300,7 +300,10 @@ class LearnedRisk(nn.Module):
         if unknown:
             raise ValueError(f"model file {path} has heads for unknown features {unknown}")
         model = cls(names, hidden=blob["hidden"], config=blob.get("config"))
-        model.load_state_dict(blob["state_dict"])
+        try:
+            model.load_state_dict(blob["state_dict"])
+        except (RuntimeError, KeyError) as e:
+            raise ValueError(f"model file {path} does not fit this LearnedRisk: {e}") from None
         if expect:
             diff = {k: (model.config.get(k), v) for k, v in expect.items() if model.config.get(k) != v}
             if diff:

@@ -13,7 +13,7 @@ def _commands():
 def test_readme_has_exactly_two_commands():
     cmds = _commands()
     assert len(cmds) == 2, cmds
-    assert "pytest" not in cmds[0] and cmds[1].endswith("python -m pytest")
+    assert cmds[0].endswith("python training/fit_risk.py") and cmds[1].endswith("python -m pytest")
 
 
 def test_ci_runs_the_readme_test_command_word_for_word():

@@ -1,0 +1,200 @@
+"""training/: statistics, configs, shards, resumable collection, an end-to-end fit."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from training import config as C
+from training.collect_trials import CollectConfig, collect
+from training.fit_risk import FitConfig, main, parse
+from training.metrics import brier, ece, wilson_interval
+from training.shards import ShardError, Trials, load_trials, read_shard, write_shard
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_wilson_against_known_values():
+    lo, hi = wilson_interval(8, 10)
+    assert (round(float(lo), 4), round(float(hi), 4)) == (0.4902, 0.9433)
+    lo, hi = wilson_interval(0, 20)
+    assert float(lo) == 0.0 and round(float(hi), 4) == 0.1611
+    lo, hi = wilson_interval(np.array([5, 50]), np.array([10, 100]))
+    np.testing.assert_allclose(lo, [0.2366, 0.4038], atol=1e-4)
+    with pytest.raises(ValueError):
+        wilson_interval(3, 2)
+
+
+def test_ece_and_brier_hand_cases():
+    pred = np.array([0.05, 0.05, 0.95, 0.95])
+    y = np.array([0, 1, 1, 1])
+    # bins: [0, .1): mean pred .05, observed .5 -> .45; [.9, 1]: .95 vs 1 -> .05; weights 1/2
+    assert ece(pred, y) == pytest.approx(0.25)
+    assert brier(pred, y) == pytest.approx((0.05**2 + 0.95**2 + 0.05**2 + 0.05**2) / 4)
+    with pytest.raises(ValueError):
+        ece([], [])
+
+
+def test_config_errors_name_the_key(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("collect: {eval_trials: -3}\n")
+    with pytest.raises(C.ConfigError, match="collect.eval_trials"):
+        C.load(FitConfig, f)
+    f.write_text("model: {lr: fast}\n")
+    with pytest.raises(C.ConfigError, match="model.lr"):
+        C.load(FitConfig, f)
+    f.write_text("modle: {}\n")
+    with pytest.raises(C.ConfigError, match="modle"):
+        C.load(FitConfig, f)
+    f.write_text("causes: {oscillation: [wind]}\n")
+    with pytest.raises(C.ConfigError, match="causes.oscillation"):
+        C.load(FitConfig, f)
+    cfg, _ = parse(["--config", str(ROOT / "configs" / "quick.yaml"), "collect.eval_trials=7"])
+    assert cfg.collect.eval_trials == 7 and cfg.name == "quick"
+
+
+def _trials(n=3):
+    return Trials(
+        job=np.arange(n), path_id=np.zeros(n, int), seed=np.arange(n) + 10, fail=np.array([-1, 1, 0])[:n],
+        reason=np.array(["", "oscillation", "stuck"])[:n], length=np.full(n, 2),
+        cells=np.zeros((2 * n, 3), int), features=np.ones((2 * n, 6)),
+    )
+
+
+def test_shard_round_trip_and_corruption(tmp_path):
+    f = tmp_path / "shard_00000.npz"
+    write_shard(f, _trials(), {"collect_hash": "h"})
+    t, meta = read_shard(f)
+    assert meta == {"collect_hash": "h"} and list(t.reason) == ["", "oscillation", "stuck"]
+    assert not list(tmp_path.glob(".*tmp"))  # atomic: no temporary file left
+    g = tmp_path / "shard_00001.npz"
+    g.write_bytes(f.read_bytes()[:200])
+    with pytest.raises(ShardError, match="shard_00001.npz is corrupt"):
+        load_trials(tmp_path)
+    with pytest.raises(ShardError, match="collect_hash"):
+        load_trials(tmp_path, expect={"collect_hash": "other"})
+    with pytest.raises(ShardError, match="empty"):
+        load_trials(tmp_path / "nothing")
+    with pytest.raises(ShardError, match="missing"):
+        read_shard(tmp_path / "shard_09999.npz")
+
+
+def _tiny(out, **kw):
+    d = dict(out=str(out), train_paths=2, train_trials=2, eval_paths=1, eval_trials=4, max_states=4,
+             shard_trials=2, workers=1)
+    d.update(kw)
+    return C.load(CollectConfig, None, d)
+
+
+def _sorted(t: Trials):
+    o = np.argsort(t.job)
+    return t.job[o], t.seed[o], t.fail[o], t.reason[o]
+
+
+def test_collect_resume_after_kill_loses_and_duplicates_nothing(tmp_path):
+    ref = load_trials(collect(_tiny(tmp_path / "ref"), progress=False))[0]
+    out = tmp_path / "run"
+    code = (
+        "import sys; from training.collect_trials import main; "
+        f"main(['--out', r'{out}', '--workers', '1', 'train_paths=2', 'train_trials=2', 'eval_paths=1', "
+        "'eval_trials=4', 'max_states=4', 'shard_trials=2'])"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(out.glob("shard_*.npz"))) < 2:
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGKILL)  # main process and worker die mid-collection
+    proc.wait()
+    n_before = len(list(out.glob("shard_*.npz")))
+    assert 2 <= n_before < 4
+    with pytest.raises(ShardError, match="--resume"):
+        collect(_tiny(out), resume=False, progress=False)
+    collect(_tiny(out), resume=True, progress=False)
+    got = load_trials(out)[0]
+    assert len(got) == len(ref) == 8
+    assert len(set(got.job.tolist())) == 8
+    for a, b in zip(_sorted(got), _sorted(ref)):
+        np.testing.assert_array_equal(a, b)
+    # another config in the same folder is refused
+    with pytest.raises(ShardError, match="another config"):
+        collect(_tiny(out, eval_trials=5), resume=True, progress=False)
+
+
+def test_fit_end_to_end_small(tmp_path):
+    cfg = C.load(FitConfig, None, {
+        "name": "t", "collect": {"out": str(tmp_path / "trials"), "train_paths": 5, "train_trials": 3,
+                                 "eval_paths": 2, "eval_trials": 4, "max_states": 5, "shard_trials": 8,
+                                 "workers": 2},
+        "model": {"max_epochs": 5, "patience": 3},
+    })
+    d = main(cfg, out=tmp_path / "run", progress=False)
+    m = json.loads((d / "metrics.json").read_text())
+    assert m["trials"] == {"train": 12, "val": 3, "eval": 8}
+    assert 0 <= m["ece"] <= 1 and 0 <= m["brier"] <= 1
+    assert set(m["held_out_paths"]) == {"0", "1"}
+    for f in ("model.pt", "config.yaml", "reliability.png", "curves.png", "viewpoints.png", "viewpoints.txt"):
+        assert (d / f).is_file(), f
+    from risk.learned import LearnedRisk
+
+    model = LearnedRisk.load(d / "model.pt")
+    assert model.config["run"]["name"] == "t"
+    txt = (d / "viewpoints.txt").read_text()
+    assert "viewpoint:green" in txt and "path risk (Eq. 3)" in txt
+
+
+def test_results_table_and_readme_block(tmp_path):
+    from training.evaluate import README_END, README_START, markdown, update_readme
+
+    d = {"trials": 10, "successes": 7, "success_rate": 0.7, "success_ci": [0.397, 0.892], "failure_rate": 0.3,
+         "failure_ci": [0.108, 0.603], "failure_reasons": {"oscillation": 2, "stuck": 1}}
+    results = {"tasks": {"green": {
+        "risk_aware_learned": d | {"predicted_risk": 0.31, "plan_seconds": 0.5},
+        "rl": d | {"predicted_risk": None, "train_seconds": 12.0, "inference_seconds_per_episode": 0.002},
+    }}}
+    table = markdown(results)
+    assert "| green | risk_aware_learned | 0.700 [0.397, 0.892] | 0.310 |" in table
+    assert "oscillation 2, stuck 1" in table and "n/a (closed loop)" in table
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{README_START}\nold\n{README_END}\ntail\n")
+    update_readme(readme, table, cmd="python training/evaluate.py")
+    text = readme.read_text()
+    assert "old" not in text and "risk_aware_learned" in text and text.endswith("tail\n")
+    with pytest.raises(ValueError, match="results:start"):
+        update_readme(_no_block(tmp_path), table, cmd="x")
+
+
+def _no_block(tmp_path):
+    f = tmp_path / "plain.md"
+    f.write_text("no markers\n")
+    return f
+
+
+@pytest.mark.slow
+def test_quick_end_to_end(tmp_path):
+    """fit_risk, train_rl and evaluate on tiny settings, chained (several minutes)."""
+    from training import evaluate, train_rl
+
+    fit_cfg = C.load(FitConfig, None, {
+        "name": "t", "collect": {"out": str(tmp_path / "trials"), "train_paths": 5, "train_trials": 3,
+                                 "eval_paths": 2, "eval_trials": 4, "max_states": 5, "shard_trials": 8}})
+    main(fit_cfg, out=tmp_path / "fit", progress=False)
+    rl_cfg = C.load(train_rl.RLConfig, None, {"total_timesteps": 64, "n_envs": 1, "n_steps": 32,
+                                              "batch_size": 16, "checkpoint_every": 0})
+    train_rl.main(rl_cfg, out=tmp_path / "rl")
+    ev = C.load(evaluate.EvalConfig, None, {"trials": 3, "fit_run": str(tmp_path / "fit"),
+                                            "rl_run": str(tmp_path / "rl")})
+    d = evaluate.main(ev, out=tmp_path / "eval", progress=False)
+    res = json.loads((d / "results.json").read_text())
+    assert set(res["tasks"]) == {"green", "red"}
+    for per in res["tasks"].values():
+        assert set(per) == set(evaluate.METHODS)
+        for m in per.values():
+            assert m["trials"] == 3 and 0 <= m["success_rate"] <= 1
+    assert (d / "paths.png").is_file() and (d / "failures.png").is_file()

@@ -1,0 +1,161 @@
+"""Typed run configs: a dataclass holds the defaults, YAML files only override them.
+
+``load(cls, path, overrides)`` builds a (nested) dataclass from the defaults, the YAML file
+and ``key=value`` overrides, checking every key and type; errors name the dotted key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import typing
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = ["ConfigError", "load", "load_section", "to_dict", "config_hash", "parse_overrides", "SECTIONS"]
+
+SECTIONS = ("fit", "rl", "evaluate")
+"""Sections of a shared config file (e.g. configs/quick.yaml), one per script."""
+
+
+class ConfigError(ValueError):
+    """A bad configuration value; the message names the key."""
+
+
+def to_dict(cfg: Any) -> dict:
+    """Plain dict of a (nested) dataclass (or a dict), for YAML/JSON."""
+    data = dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg) else cfg
+    return json.loads(json.dumps(data, default=str))
+
+
+def config_hash(cfg: Any) -> str:
+    """Short stable hash of a config's content."""
+    return hashlib.sha256(json.dumps(to_dict(cfg), sort_keys=True).encode()).hexdigest()[:12]
+
+
+def _coerce(tp: Any, value: Any, key: str) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: expected a mapping, got {value!r}")
+        return _merge(tp(), value, key + ".")
+    if origin is typing.Union or str(origin) == "<class 'types.UnionType'>":
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        last = None
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(a, value, key)
+            except ConfigError as e:
+                last = e
+        raise last or ConfigError(f"{key}: bad value {value!r}")
+    if origin in (list, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{key}: expected a list, got {value!r}")
+        (inner, *_rest) = typing.get_args(tp) or (Any,)
+        items = [_coerce(inner, v, f"{key}[{i}]") for i, v in enumerate(value)]
+        return tuple(items) if origin is tuple else items
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true/false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    return value
+
+
+def _merge(base: Any, data: dict, prefix: str = "") -> Any:
+    hints = typing.get_type_hints(type(base))
+    names = {f.name for f in dataclasses.fields(base)}
+    changes = {}
+    for k, v in data.items():
+        if k not in names:
+            raise ConfigError(f"unknown config key {prefix}{k!r}; known: {sorted(names)}")
+        tp = hints[k]
+        if dataclasses.is_dataclass(tp) and isinstance(v, dict):
+            changes[k] = _merge(getattr(base, k), v, f"{prefix}{k}.")
+        else:
+            changes[k] = _coerce(tp, v, prefix + k)
+    out = dataclasses.replace(base, **changes)
+    check = getattr(out, "validate", None)
+    if check is not None:
+        check()
+    return out
+
+
+def parse_overrides(items: list[str] | None) -> dict:
+    """``["a.b=3", "c=x"]`` -> nested dict, values parsed as YAML scalars."""
+    out: dict = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} must look like key=value")
+        key, raw = item.split("=", 1)
+        node = out
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = yaml.safe_load(raw)
+    return out
+
+
+def _deep_update(a: dict, b: dict) -> dict:
+    for k, v in b.items():
+        if isinstance(v, dict) and isinstance(a.get(k), dict):
+            _deep_update(a[k], v)
+        else:
+            a[k] = v
+    return a
+
+
+def load(cls: type, path: str | Path | None = None, overrides: dict | None = None):
+    """Defaults of ``cls``, overridden by the YAML at ``path``, then by ``overrides``."""
+    data: dict = {}
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"config file {p} does not exist")
+        loaded = yaml.safe_load(p.read_text()) or {}
+        if not isinstance(loaded, dict):
+            raise ConfigError(f"{p}: expected a mapping at the top level")
+        data = loaded
+    if overrides:
+        data = _deep_update(data, overrides)
+    return _merge(cls(), data)
+
+
+def load_section(cls: type, path: str | Path, section: str, overrides: dict | None = None):
+    """Like :func:`load`, for a file that may hold several scripts' sections.
+
+    A file with any top-level key in :data:`SECTIONS` is sectioned: ``section`` is read
+    (missing = defaults). Otherwise the whole file configures ``cls``.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"config file {p} does not exist")
+    raw = yaml.safe_load(p.read_text()) or {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{p}: expected a mapping at the top level")
+    if any(k in SECTIONS for k in raw):
+        unknown = [k for k in raw if k not in SECTIONS]
+        if unknown:
+            raise ConfigError(f"{p}: unknown section(s) {unknown}; sections are {SECTIONS}")
+        data = dict(raw.get(section) or {})
+    else:
+        data = raw
+    return _merge(cls(), _deep_update(data, overrides or {}))

@@ -1,0 +1,290 @@
+"""Evaluation: ``python training/evaluate.py`` — risk-aware planner vs RL agent vs baselines.
+
+Per task (start -> each viewpoint), compares
+
+* ``risk_aware_learned``: the risk-aware planner (exact tether-aware mode) with the r_k
+  learned by fit_risk.py,
+* ``risk_aware_default``: the same planner with the hand-set default curves,
+* ``additive``: the conventional additive planner (Sec. IV.C),
+* ``shortest``: the shortest path,
+* ``rl``: the PPO/DQN agent of train_rl.py (flying closed loop in TetheredStair-v0).
+
+Each planner path is flown ``trials`` times with different seeds; the agent runs as many
+episodes. Reported per method: success rate with a Wilson 95% CI, predicted path risk
+(Eq. 3 with the learned r_k) vs observed failure rate, failure-reason counts, compute cost
+(planning or inference time; training time). Writes ``results.json``, ``results.md`` and
+figures (``paths.png``: paths coloured by state risk; ``failures.png``: where trials
+failed) to ``runs/<name>/`` or ``--out DIR``; ``--readme`` copies the table into README.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+import risk
+from training import config as C
+from training.collect_trials import fly_paths, resolve, trial_seed
+from training.metrics import wilson_interval
+
+__all__ = ["EvalConfig", "main", "METHODS"]
+
+METHODS = ("risk_aware_learned", "risk_aware_default", "additive", "shortest", "rl")
+README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
+
+
+@dataclass
+class EvalConfig:
+    """Settings of one evaluation run."""
+
+    name: str = "evaluate"
+    """Run name: outputs go to runs/<name>/ unless --out is given."""
+    scene: str = "configs/staircase.yaml"
+    """Simulator config."""
+    tasks: list[str] = field(default_factory=lambda: ["green", "red"])
+    """Viewpoint names (goals from the scene's start)."""
+    methods: list[str] = field(default_factory=lambda: list(METHODS))
+    """Methods to compare (see METHODS)."""
+    trials: int = 200
+    """Trials (episodes) per method and task."""
+    seed: int = 1000
+    """Root seed of the trials (distinct from the training seeds)."""
+    fit_run: str = "runs/default"
+    """fit_risk.py output folder (model.pt)."""
+    rl_run: str = "runs/rl"
+    """train_rl.py output folder (model.zip, train.json)."""
+    rl_max_steps: int = 40
+    """Episode step limit for the agent."""
+    workers: int = 0
+    """Parallel simulator processes; 0 = cores."""
+
+    def validate(self) -> None:
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad or not self.methods:
+            raise C.ConfigError(f"methods: unknown or empty {bad}; known: {METHODS}")
+        if self.trials < 1:
+            raise C.ConfigError(f"trials must be >= 1, got {self.trials}")
+        if not self.tasks:
+            raise C.ConfigError("tasks must name at least one viewpoint")
+
+
+# -- RL rollouts (worker side) -------------------------------------------------------------------
+_AGENT = None
+
+
+def _init_agent(scene: str, model_path: str, max_steps: int) -> None:
+    global _AGENT
+    import gymnasium as gym
+    from stable_baselines3 import DQN, PPO
+
+    import envs  # noqa: F401
+
+    algo = json.loads((Path(model_path).parent / "train.json").read_text()).get("algo", "ppo")
+    model = (PPO if algo == "ppo" else DQN).load(model_path, device="cpu")
+    env = gym.make("TetheredStair-v0", config=scene, max_episode_steps=max_steps)
+    _AGENT = (model, env)
+
+
+def _episodes(jobs: list[tuple[int, tuple, int]]) -> list[tuple[int, dict]]:
+    model, env = _AGENT
+    out = []
+    for i, goal, seed in jobs:
+        obs, info = env.reset(seed=seed, options={"goal": tuple(goal)})
+        cells, t_inf, done = [info["cell"]], 0.0, False
+        reward, reason, fail_state = 0.0, info["failure_reason"], 0 if info["failure_reason"] else None
+        while not done and reason is None:
+            t = time.perf_counter()
+            action, _ = model.predict(obs, deterministic=True)
+            t_inf += time.perf_counter() - t
+            obs, reward, term, trunc, info = env.step(int(action))
+            cells.append(info["cell"])
+            reason = info["failure_reason"]
+            done = term or trunc
+            if reason is not None:
+                fail_state = len(cells) - 1
+        if reason is None and reward < 1.0:
+            reason = "time_limit"
+            fail_state = len(cells) - 1
+        out.append((i, {"success": reward >= 1.0, "reason": reason, "failed_state": fail_state,
+                        "cells": [list(map(int, c)) for c in cells], "inference_seconds": t_inf}))
+    return out
+
+
+def _run_rl(cfg: EvalConfig, goal, seeds, progress: bool) -> list[dict]:
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from multiprocessing import get_context
+
+    from tqdm import tqdm
+
+    model_path = resolve(cfg.rl_run) / "model.zip"
+    if not model_path.is_file():
+        raise ValueError(f"no RL model at {model_path}: run training/train_rl.py first or drop 'rl' from methods")
+    jobs = [(i, goal, s) for i, s in enumerate(seeds)]
+    chunks = [jobs[lo : lo + 10] for lo in range(0, len(jobs), 10)]
+    res: list = [None] * len(jobs)
+    workers = cfg.workers or os.cpu_count() or 1
+    bar = tqdm(total=len(jobs), desc="rl episodes", unit="ep", disable=not progress)
+    with ProcessPoolExecutor(min(workers, len(chunks)), mp_context=get_context("spawn"), initializer=_init_agent,
+                             initargs=(str(resolve(cfg.scene)), str(model_path), cfg.rl_max_steps)) as ex:
+        for fut in as_completed([ex.submit(_episodes, c) for c in chunks]):
+            for i, r in fut.result():
+                res[i] = r
+                bar.update(1)
+    bar.close()
+    return res
+
+
+# -- planners ------------------------------------------------------------------------------------
+def _plan(method: str, scene, model, start, goal):
+    from planners import AdditivePlanner, RiskAwarePlanner, ShortestPathPlanner
+
+    ctx, conn = scene.feature_context, scene.cfg.grid.connectivity
+    t = time.perf_counter()
+    if method == "risk_aware_learned":
+        plan = RiskAwarePlanner(ctx.grid, model.elements(ctx), connectivity=conn, traverse="exact").plan(start, goal)
+    elif method == "risk_aware_default":
+        plan = RiskAwarePlanner(ctx.grid, risk.paper_elements(ctx), connectivity=conn, traverse="exact").plan(start, goal)
+    elif method == "additive":
+        plan = AdditivePlanner(ctx.grid, risk.paper_elements(ctx), connectivity=conn).plan(start, goal)
+    else:
+        plan = ShortestPathPlanner(ctx.grid, connectivity=conn).plan(start, goal)
+    return plan.path, time.perf_counter() - t
+
+
+def _summary(outcomes: list[dict]) -> dict:
+    n = len(outcomes)
+    ok = sum(o["success"] for o in outcomes)
+    lo, hi = wilson_interval(ok, n)
+    flo, fhi = wilson_interval(n - ok, n)
+    return {"trials": n, "successes": ok, "success_rate": ok / n, "success_ci": [float(lo), float(hi)],
+            "failure_rate": 1 - ok / n, "failure_ci": [float(flo), float(fhi)],
+            "failure_reasons": dict(Counter(o["reason"] for o in outcomes if not o["success"]))}
+
+
+def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, readme: bool = False) -> Path:
+    import envs
+    from risk.learned import LearnedRisk
+
+    out_dir = Path(out) if out is not None else resolve(f"runs/{cfg.name}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
+    scene = envs.Scene(envs.load_config(resolve(cfg.scene)))
+    model_file = resolve(cfg.fit_run) / "model.pt"
+    model = LearnedRisk.load(model_file)
+    start = scene.start_cell
+    results: dict = {"tasks": {}, "config": C.to_dict(cfg)}
+    for ti, task in enumerate(cfg.tasks):
+        if task not in scene.viewpoint_cells:
+            raise ValueError(f"unknown task {task!r}; viewpoints: {sorted(scene.viewpoint_cells)}")
+        goal = scene.viewpoint_cells[task]
+        seeds = [trial_seed(cfg.seed, ti, k) for k in range(cfg.trials)]
+        task_res = {}
+        for method in cfg.methods:
+            if method == "rl":
+                outs = _run_rl(cfg, goal, seeds, progress)
+                train = json.loads((resolve(cfg.rl_run) / "train.json").read_text())
+                d = _summary(outs) | {
+                    "predicted_risk": None,
+                    "inference_seconds_per_episode": float(np.mean([o["inference_seconds"] for o in outs])),
+                    "train_seconds": train.get("train_seconds"),
+                    "failed_cells": [o["cells"][o["failed_state"]] for o in outs if not o["success"]],
+                }
+            else:
+                path, secs = _plan(method, scene, model, start, goal)
+                recs = fly_paths(cfg.scene, [(path.tolist(), s) for s in seeds], cfg.workers,
+                                 desc=f"{task}/{method}", progress=progress)
+                outs = [{"success": r.success, "reason": r.failure_reason, "failed_state": r.failed_state}
+                        for r in recs]
+                feats = risk.path_features(scene.feature_context, path)
+                table = model.risk(feats)
+                d = _summary(outs) | {
+                    "predicted_risk": risk.path_risk(table),
+                    "plan_seconds": secs,
+                    "path": path.tolist(),
+                    "state_risk": risk.state_risk(table).tolist(),
+                    "failed_states": [o["failed_state"] for o in outs if not o["success"]],
+                }
+            task_res[method] = d
+        results["tasks"][task] = task_res
+    _atomic(out_dir / "results.json", json.dumps(results, indent=2))
+    table = markdown(results)
+    _atomic(out_dir / "results.md", table)
+    from training import figures
+
+    figures.eval_paths(out_dir / "paths.png", scene, results)
+    figures.eval_failures(out_dir / "failures.png", scene, results)
+    if readme:
+        update_readme(resolve("README.md"), table, cmd="python training/evaluate.py")
+    return out_dir
+
+
+def markdown(results: dict) -> str:
+    """The results table (one row per task and method)."""
+    lines = [
+        "| task | method | success rate [95% CI] | predicted risk (learned r_k) | observed failure [95% CI] | main failure reasons | compute |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for task, per in results["tasks"].items():
+        for m, d in per.items():
+            reasons = ", ".join(f"{k} {v}" for k, v in sorted(d["failure_reasons"].items(), key=lambda kv: -kv[1])[:3])
+            pred = "n/a (closed loop)" if d["predicted_risk"] is None else f"{d['predicted_risk']:.3f}"
+            if "plan_seconds" in d:
+                cost = f"plan {d['plan_seconds'] * 1e3:.0f} ms"
+            else:
+                cost = f"train {d['train_seconds'] or 0:.0f} s, {d['inference_seconds_per_episode'] * 1e3:.1f} ms/episode"
+            lines.append(
+                f"| {task} | {m} | {d['success_rate']:.3f} [{d['success_ci'][0]:.3f}, {d['success_ci'][1]:.3f}] "
+                f"| {pred} | {d['failure_rate']:.3f} [{d['failure_ci'][0]:.3f}, {d['failure_ci'][1]:.3f}] "
+                f"| {reasons or '-'} | {cost} |"
+            )
+    n = next(iter(next(iter(results["tasks"].values())).values()))["trials"]
+    lines.append(f"\n{n} trials per task and method.")
+    return "\n".join(lines) + "\n"
+
+
+def update_readme(readme: Path, table: str, cmd: str) -> None:
+    """Replace the README's results block (between the markers) with ``table``."""
+    text = readme.read_text()
+    if README_START not in text or README_END not in text:
+        raise ValueError(f"{readme} has no {README_START} ... {README_END} block")
+    head, rest = text.split(README_START, 1)
+    _, tail = rest.split(README_END, 1)
+    block = f"{README_START}\n_Produced by `{cmd} --readme`; do not edit by hand._\n\n{table}{README_END}"
+    _atomic(readme, head + block + tail)
+
+
+def _atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def parse(argv: list[str] | None = None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default=None, help="YAML (default configs/evaluate.yaml)")
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--readme", action="store_true", help="write the results table into README.md")
+    ap.add_argument("overrides", nargs="*", help="key=value overrides, e.g. trials=50")
+    a = ap.parse_args(argv)
+    path = Path(a.config) if a.config else resolve("configs/evaluate.yaml")
+    cfg = C.load_section(EvalConfig, path, "evaluate", C.parse_overrides(a.overrides))
+    return cfg, (Path(a.out) if a.out else None), a.readme
+
+
+if __name__ == "__main__":
+    try:
+        cfg, out, readme = parse()
+        d = main(cfg, out, readme=readme)
+    except ValueError as e:
+        sys.exit(f"error: {e}")
+    print((d / "results.md").read_text())
+    print(f"wrote {d}")

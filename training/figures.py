@@ -1,0 +1,160 @@
+"""Figures of fit_risk: reliability diagram, learned curves, viewpoint risk reports."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+import risk  # noqa: E402
+
+__all__ = ["reliability", "curves", "viewpoints"]
+
+
+def _save(fig, path: Path) -> None:
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def reliability(path: Path, paths: dict[int, dict]) -> None:
+    """Predicted path risk vs observed failure rate per held-out path, Wilson 95% CIs."""
+    fig, ax = plt.subplots(figsize=(5, 5))
+    p = np.array([d["predicted"] for d in paths.values()])
+    o = np.array([d["observed"] for d in paths.values()])
+    lo = np.array([d["ci_low"] for d in paths.values()])
+    hi = np.array([d["ci_high"] for d in paths.values()])
+    ax.plot([0, 1], [0, 1], "k--", lw=1, label="perfect calibration")
+    ax.errorbar(p, o, yerr=[o - lo, hi - o], fmt="o", ms=4, capsize=2, label="held-out path (95% CI)")
+    ax.set_xlabel("predicted path risk (Eq. 3, learned r_k)")
+    ax.set_ylabel("observed failure rate")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.legend(loc="upper left")
+    ax.set_title("Reliability on held-out paths")
+    _save(fig, path)
+
+
+def curves(path: Path, model, batch) -> None:
+    """Each learned r_k against its feature, with the hand-set default and the data range."""
+    names = model.feature_names
+    f = batch.features[batch.full_mask].numpy()
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6.5))
+    for k, (ax, name) in enumerate(zip(axes.ravel(), names)):
+        lo, hi = np.percentile(f[:, k], [0.5, 99.5]) if len(f) else (0, 1)
+        if hi <= lo:
+            hi = lo + 1
+        x = np.linspace(lo, hi, 200)
+        ax.plot(x, model.curve(name)(x), label="learned")
+        ax.plot(x, risk.DEFAULT_CURVES[name](x), "--", label="hand-set default")
+        ax2 = ax.twinx()
+        ax2.hist(f[:, k], bins=30, color="grey", alpha=0.25)
+        ax2.set_yticks([])
+        ax.set_xlabel(f"{name} [{risk.FEATURE_UNITS[name]}]")
+        ax.set_ylabel("r_k")
+        ax.set_zorder(ax2.get_zorder() + 1)
+        ax.patch.set_visible(False)
+    axes.ravel()[0].legend()
+    fig.suptitle("Learned risk curves (grey: feature distribution of training states)")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def viewpoints(out_dir: Path, model, trials, plans: dict) -> None:
+    """Table I-style reports (learned r_k) of the viewpoint paths, and where trials failed."""
+    vp = [(pid, p) for pid, p in plans.items() if str(p["family"]).startswith("viewpoint:")]
+    texts = []
+    if not vp:
+        (Path(out_dir) / "viewpoints.txt").write_text("no viewpoint paths in this collection\n")
+        return
+    fig, axes = plt.subplots(len(vp), 1, figsize=(8, 3.2 * len(vp)), squeeze=False)
+    for ax, (pid, p) in zip(axes[:, 0], vp):
+        sel = np.flatnonzero(trials.path_id == pid)
+        feats = trials.trial_features(int(sel[0]))
+        rep = risk.RiskReport.from_table(model.risk(feats), model.feature_names)
+        fails = trials.fail[sel]
+        n = len(sel)
+        texts.append(
+            f"{p['family']} (path {pid}, {len(feats)} states; observed failure rate "
+            f"{(fails >= 0).mean():.3f} over {n} trials)\n{rep.to_text()}\n"
+        )
+        idx = np.arange(len(feats))
+        bottom = np.zeros(len(feats))
+        for k, name in enumerate(model.feature_names):
+            ax.bar(idx, rep.table[:, k], bottom=bottom, label=name)
+            bottom += rep.table[:, k]
+        counts = np.bincount(fails[fails >= 0], minlength=len(feats)) / max(n, 1)
+        ax.plot(idx, counts, "kD", label="observed failures at state / trials")
+        ax.set_title(f"{p['family']}: predicted risk {rep.path_risk:.3f}, observed {(fails >= 0).mean():.3f}")
+        ax.set_xlabel("state index")
+        ax.set_ylabel("r_k (stacked)")
+    axes[0, 0].legend(fontsize=7, ncol=4)
+    fig.tight_layout()
+    _save(fig, Path(out_dir) / "viewpoints.png")
+    tmp = Path(out_dir) / ".viewpoints.txt.tmp"
+    tmp.write_text("\n".join(texts))
+    tmp.replace(Path(out_dir) / "viewpoints.txt")
+
+
+def _scene_axes(fig, n: int, scene):
+    axes = []
+    occ = np.argwhere(scene.grid.occupied)
+    pts = scene.grid.cell_to_world(occ[:: max(1, len(occ) // 1500)])
+    for i in range(n):
+        ax = fig.add_subplot(1, n, i + 1, projection="3d")
+        ax.scatter(*pts.T, s=2, c="grey", alpha=0.08)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        axes.append(ax)
+    return axes
+
+
+def eval_paths(path: Path, scene, results: dict) -> None:
+    """Each planner's path per task, states coloured by state risk (learned r_k)."""
+    tasks = list(results["tasks"])
+    fig = plt.figure(figsize=(6.5 * len(tasks), 6))
+    axes = _scene_axes(fig, len(tasks), scene)
+    cmap = plt.get_cmap("viridis")
+    markers = {"risk_aware_learned": "o", "risk_aware_default": "s", "additive": "^", "shortest": "x"}
+    sc = None
+    for ax, task in zip(axes, tasks):
+        for m, d in results["tasks"][task].items():
+            if "path" not in d:
+                continue
+            w = scene.grid.cell_to_world(np.asarray(d["path"]))
+            ax.plot(*w.T, lw=1, alpha=0.6)
+            sc = ax.scatter(*w.T, c=d["state_risk"], cmap=cmap, vmin=0, vmax=0.3, marker=markers.get(m, "o"),
+                            s=25, label=f"{m} (pred {d['predicted_risk']:.2f}, obs {d['failure_rate']:.2f})")
+        ax.set_title(f"to the {task} viewpoint")
+        ax.legend(fontsize=7, loc="upper left")
+    if sc is not None:
+        fig.colorbar(sc, ax=axes, shrink=0.6, label="state risk 1 - prod_k (1 - r_k)")
+    _save(fig, path)
+
+
+def eval_failures(path: Path, scene, results: dict) -> None:
+    """Where trials failed (paper Fig. 9): marker size = number of failures at that state."""
+    tasks = list(results["tasks"])
+    fig = plt.figure(figsize=(6.5 * len(tasks), 6))
+    axes = _scene_axes(fig, len(tasks), scene)
+    for ax, task in zip(axes, tasks):
+        for m, d in results["tasks"][task].items():
+            if "path" in d:
+                cells = [d["path"][i] for i in d["failed_states"]]
+            else:
+                cells = d.get("failed_cells", [])
+            if not cells:
+                continue
+            uniq, counts = np.unique(np.asarray(cells), axis=0, return_counts=True)
+            w = scene.grid.cell_to_world(uniq)
+            ax.scatter(*w.T, s=10 + 200 * counts / counts.max(), alpha=0.6, label=f"{m} ({len(cells)} failures)")
+        ax.set_title(f"failure locations, {task} viewpoint")
+        ax.legend(fontsize=7, loc="upper left")
+    _save(fig, path)

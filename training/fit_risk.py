@@ -1,0 +1,220 @@
+"""Learn r_k from simulated trials: ``python training/fit_risk.py`` (the project's main job).
+
+Collects (or reuses) labelled TetheredStair trials, fits :class:`risk.learned.LearnedRisk`
+by the paper's likelihood, and evaluates calibration on held-out paths against the
+hand-set default curves and an additive-risk model fitted on the same data. Writes to
+``runs/<name>/`` (or ``--out DIR``): ``model.pt``, ``metrics.json``, ``config.yaml``,
+``reliability.png``, ``curves.png``, ``viewpoints.png`` and ``viewpoints.txt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+import risk
+from risk.learned import TrialBatch, fit_learned_risk
+from training import config as C
+from training.collect_trials import CollectConfig, collect, resolve
+from training.metrics import brier, ece, per_path
+from training.shards import Trials, load_trials
+
+__all__ = ["ModelConfig", "FitConfig", "main", "DEFAULT_CAUSES"]
+
+# Which elements a failure reason points to (the cause-specific likelihood term). A reason
+# not listed here (e.g. "stuck") is treated as "any element" (the paper's generic term).
+DEFAULT_CAUSES: dict[str, list[str]] = {
+    "collision_wall": ["distance", "visibility"],
+    "collision_railing": ["distance", "visibility"],
+    "oscillation": ["action_length", "turn", "tether_length"],
+    "tether_contact": ["tether_contacts", "tether_length"],
+}
+
+
+@dataclass
+class ModelConfig:
+    """Model and optimiser settings."""
+
+    hidden: int = 16
+    """Width of each head's hidden layers."""
+    lr: float = 0.02
+    """Adam learning rate."""
+    max_epochs: int = 300
+    """Upper bound on epochs."""
+    patience: int = 25
+    """Early stopping: epochs without validation improvement."""
+    batch_size: int = 4096
+    """Trials per gradient step."""
+    val_fraction: float = 0.2
+    """Share of training paths held out for early stopping (split by path, not trial)."""
+
+    def validate(self) -> None:
+        if not 0 < self.val_fraction < 1:
+            raise C.ConfigError(f"model.val_fraction must be in (0, 1), got {self.val_fraction}")
+        for k in ("hidden", "max_epochs", "patience", "batch_size"):
+            if getattr(self, k) < 1:
+                raise C.ConfigError(f"model.{k} must be >= 1, got {getattr(self, k)}")
+        if self.lr <= 0:
+            raise C.ConfigError(f"model.lr must be positive, got {self.lr}")
+
+
+@dataclass
+class FitConfig:
+    """Everything of one fit_risk run (YAML files in configs/ override these defaults)."""
+
+    name: str = "default"
+    """Run name: outputs go to runs/<name>/ unless --out is given."""
+    seed: int = 0
+    """Seeds the train/validation split and the model."""
+    collect: CollectConfig = field(default_factory=CollectConfig)
+    """Trial collection (training.collect_trials.CollectConfig)."""
+    model: ModelConfig = field(default_factory=ModelConfig)
+    """Model settings."""
+    causes: dict = field(default_factory=lambda: {k: list(v) for k, v in DEFAULT_CAUSES.items()})
+    """Failure reason -> elements it points to (others: any element)."""
+
+    def validate(self) -> None:
+        if not isinstance(self.causes, dict):
+            raise C.ConfigError("causes must map failure reasons to lists of element names")
+        for reason, els in self.causes.items():
+            bad = [e for e in els if e not in risk.FEATURE_NAMES]
+            if bad or not els:
+                raise C.ConfigError(f"causes.{reason}: unknown or empty elements {bad}; known: {risk.FEATURE_NAMES}")
+
+
+def _batch(trials: Trials, causes: dict) -> TrialBatch:
+    col = {n: i for i, n in enumerate(risk.FEATURE_NAMES)}
+    feats = [trials.trial_features(t) for t in range(len(trials))]
+    fails = [None if f < 0 else int(f) for f in trials.fail]
+    cs = [[col[e] for e in causes[r]] if r in causes else None for r in trials.reason]
+    return TrialBatch.from_trials(feats, fails, cs)
+
+
+def _default_curve_risk(batch: TrialBatch) -> np.ndarray:
+    f = batch.features.numpy().astype(float)
+    r = np.stack([risk.DEFAULT_CURVES[n](f[..., k]) for k, n in enumerate(risk.FEATURE_NAMES)], -1)
+    ls = (np.log1p(-r) * batch.full_mask.numpy()[..., None]).sum(axis=(1, 2))
+    return -np.expm1(ls)
+
+
+def _atomic_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)
+
+
+def main(cfg: FitConfig, out: str | Path | None = None, progress: bool = True) -> Path:
+    """Run the whole job; returns the output folder."""
+    t0 = time.perf_counter()
+    out_dir = Path(out) if out is not None else resolve(f"runs/{cfg.name}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
+
+    trial_dir = collect(cfg.collect, resume=True, progress=progress)
+    t_collect = time.perf_counter() - t0
+    trials, metas = load_trials(trial_dir)
+    plans = {p["path_id"]: p for p in json.loads((trial_dir / "plan.json").read_text())["paths"]}
+    split = np.array([plans[int(p)]["split"] for p in trials.path_id])
+
+    rng = np.random.default_rng(cfg.seed)
+    train_ids = np.array(sorted({int(p) for p, s in zip(trials.path_id, split) if s == "train"}))
+    if len(train_ids) < 2:
+        raise ValueError("need at least two training paths (collect.train_paths) to split train/validation")
+    n_val = max(1, int(round(cfg.model.val_fraction * len(train_ids))))
+    val_ids = set(rng.choice(train_ids, n_val, replace=False).tolist())
+    is_val = np.array([int(p) in val_ids for p in trials.path_id]) & (split == "train")
+    is_train = (split == "train") & ~is_val
+    is_eval = split == "eval"
+    if not is_eval.any():
+        raise ValueError("no held-out paths: set collect.eval_paths >= 1")
+
+    train_b, val_b, eval_b = (_batch(trials.select(m), cfg.causes) for m in (is_train, is_val, is_eval))
+    torch.set_num_threads(max(1, os.cpu_count() or 1))
+    t1 = time.perf_counter()
+    model_cfg = {
+        "scene_config_hash": metas[0].get("collect_hash"),
+        "code_version": metas[0].get("code_version"),
+        "feature_names": list(risk.FEATURE_NAMES),
+        "run": C.to_dict(cfg),
+    }
+    fit = fit_learned_risk(
+        train_b, val_b, hidden=cfg.model.hidden, lr=cfg.model.lr, max_epochs=cfg.model.max_epochs,
+        patience=cfg.model.patience, batch_size=cfg.model.batch_size, seed=cfg.seed, config=model_cfg,
+    )
+    t_fit = time.perf_counter() - t1
+    additive = fit_learned_risk(
+        train_b, val_b, hidden=cfg.model.hidden, lr=cfg.model.lr, max_epochs=cfg.model.max_epochs,
+        patience=cfg.model.patience, batch_size=cfg.model.batch_size, seed=cfg.seed, objective="additive",
+    )
+    fit.model.save(out_dir / "model.pt")
+
+    y = eval_b.failed.numpy().astype(float)
+    with torch.no_grad():
+        pred = {
+            "learned": fit.model.path_risk(eval_b).numpy(),
+            "default_curves": _default_curve_risk(eval_b),
+            "additive": additive.model.additive_path_risk(eval_b).numpy(),
+        }
+    eval_pid = trials.path_id[is_eval]
+    paths = per_path(eval_pid, pred["learned"], y)
+    for pid, d in paths.items():
+        d["family"] = plans[pid]["family"]
+        d["default_curves"] = float(pred["default_curves"][eval_pid == pid].mean())
+    metrics = {
+        "ece": ece(pred["learned"], y),
+        "brier": brier(pred["learned"], y),
+        "brier_default_curves": brier(pred["default_curves"], y),
+        "brier_additive": brier(pred["additive"], y),
+        "ece_default_curves": ece(pred["default_curves"], y),
+        "ece_additive": ece(pred["additive"], y),
+        "train_nll": fit.train_nll,
+        "val_nll": fit.val_nll,
+        "epochs": fit.epochs,
+        "trials": {"train": int(is_train.sum()), "val": int(is_val.sum()), "eval": int(is_eval.sum())},
+        "paths": {"train": int(len(train_ids) - n_val), "val": n_val, "eval": len(paths)},
+        "failure_reasons": {r: int((trials.reason == r).sum()) for r in sorted(set(trials.reason)) if r},
+        "seconds": {"collect": t_collect, "fit": t_fit, "total": time.perf_counter() - t0},
+        "held_out_paths": paths,
+    }
+    from training import figures
+
+    figures.reliability(out_dir / "reliability.png", paths)
+    figures.curves(out_dir / "curves.png", fit.model, train_b)
+    figures.viewpoints(out_dir, fit.model, trials, plans)
+    metrics["seconds"]["total"] = time.perf_counter() - t0
+    _atomic_json(out_dir / "metrics.json", metrics)
+    return out_dir
+
+
+def parse(argv: list[str] | None = None) -> tuple[FitConfig, Path | None]:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default=None, help="YAML overriding the defaults (default: configs/fit_risk.yaml)")
+    ap.add_argument("--out", default=None, help="output folder (default runs/<name>)")
+    ap.add_argument("--workers", type=int, default=None, help="parallel simulator workers (default: cores)")
+    ap.add_argument("overrides", nargs="*", help="key=value overrides, e.g. collect.eval_trials=50")
+    a = ap.parse_args(argv)
+    over = C.parse_overrides(a.overrides)
+    if a.workers is not None:
+        over.setdefault("collect", {})["workers"] = a.workers
+    path = a.config or resolve("configs/fit_risk.yaml")
+    return C.load_section(FitConfig, path, "fit", over), (Path(a.out) if a.out else None)
+
+
+if __name__ == "__main__":
+    try:
+        cfg, out = parse()
+        d = main(cfg, out)
+    except ValueError as e:  # ConfigError, ShardError and bad inputs: a message, no traceback
+        sys.exit(f"error: {e}")
+    m = json.loads((d / "metrics.json").read_text())
+    print(json.dumps({k: m[k] for k in ("ece", "brier", "brier_default_curves", "brier_additive", "trials", "seconds")}))
+    print(f"wrote {d}")

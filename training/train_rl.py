@@ -1,0 +1,220 @@
+"""RL baseline: ``python training/train_rl.py`` (stable-baselines3 PPO, or DQN via --algo).
+
+Trains a model-free agent on ``TetheredStair-v0`` for the same tasks as the planners
+(start -> each viewpoint; optionally random goals). The env's reward is 1 at the goal and
+0 otherwise, so the agent maximises the success probability the planner's 1 - risk(P)
+estimates: the comparison is fair. Vectorised envs (SubprocVecEnv), seeded; checkpoints
+and the final model go to ``runs/<name>/`` (or ``--out DIR``) with the resolved config,
+TensorBoard logs when tensorboard is installed, and a progress bar.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import yaml
+from tqdm import tqdm
+
+from training import config as C
+from training.collect_trials import resolve
+
+__all__ = ["RLConfig", "TaskWrapper", "make_env", "main"]
+
+ALGOS = ("ppo", "dqn")
+
+
+@dataclass
+class RLConfig:
+    """Settings of one RL training run."""
+
+    name: str = "rl"
+    """Run name: outputs go to runs/<name>/ unless --out is given."""
+    algo: str = "ppo"
+    """"ppo" or "dqn"."""
+    scene: str = "configs/staircase.yaml"
+    """Simulator config."""
+    tasks: list[str] = field(default_factory=lambda: ["green", "red"])
+    """Goals drawn per episode: viewpoint names, or "random" for a random free cell."""
+    total_timesteps: int = 20_000
+    """Environment steps (lattice moves) to train for."""
+    n_envs: int = 2
+    """Parallel environments (SubprocVecEnv when > 1)."""
+    seed: int = 0
+    """Seeds the envs, the task draws and the agent."""
+    max_episode_steps: int = 40
+    """Time limit per episode for training (truncation, not failure)."""
+    learning_rate: float = 3e-4
+    """Optimiser step size."""
+    gamma: float = 0.99
+    """Discount."""
+    n_steps: int = 256
+    """PPO: steps per env per update."""
+    batch_size: int = 128
+    """Minibatch size."""
+    checkpoint_every: int = 5_000
+    """Save a checkpoint every this many env steps (0 = none)."""
+
+    def validate(self) -> None:
+        if self.algo not in ALGOS:
+            raise C.ConfigError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        for k in ("total_timesteps", "n_envs", "max_episode_steps", "n_steps", "batch_size"):
+            if getattr(self, k) < 1:
+                raise C.ConfigError(f"{k} must be >= 1, got {getattr(self, k)}")
+        if self.batch_size < 2:
+            raise C.ConfigError("batch_size must be > 1")
+        if not self.tasks:
+            raise C.ConfigError("tasks must name at least one goal")
+
+
+class TaskWrapper(gym.Wrapper):
+    """Draws the episode's goal from ``goals`` (cells) with the env's own RNG, unless the
+    caller passes ``options={"goal": ...}``."""
+
+    def __init__(self, env: gym.Env, goals: list[tuple[int, ...]]):
+        super().__init__(env)
+        if not goals:
+            raise ValueError("TaskWrapper needs at least one goal")
+        self.goals = [tuple(g) for g in goals]
+
+    def reset(self, *, seed=None, options=None):
+        options = dict(options or {})
+        if "goal" not in options:
+            # Seed first so that the draw itself is reproducible.
+            if seed is not None:
+                self.env.reset(seed=seed)
+                seed = None
+            options["goal"] = self.goals[int(self.env.unwrapped.np_random.integers(len(self.goals)))]
+        return self.env.reset(seed=seed, options=options)
+
+
+def task_goals(scene, tasks: list[str], rng: np.random.Generator, n_random: int = 20) -> list[tuple[int, ...]]:
+    """Goal cells of the task names (viewpoints by name; "random": free cells)."""
+    goals = []
+    for t in tasks:
+        if t == "random":
+            free = np.argwhere(scene.grid.viable)
+            goals += [tuple(int(v) for v in free[i]) for i in rng.choice(len(free), n_random, replace=False)]
+        elif t in scene.viewpoint_cells:
+            goals.append(tuple(scene.viewpoint_cells[t]))
+        else:
+            raise C.ConfigError(f"tasks: unknown task {t!r}; use {sorted(scene.viewpoint_cells)} or 'random'")
+    return goals
+
+
+def make_env(scene_path: str, goals: list, max_steps: int, rank: int, seed: int):
+    """Env factory for SB3 vec envs (picklable: module-level)."""
+
+    def _init():
+        from stable_baselines3.common.monitor import Monitor
+
+        import envs  # noqa: F401 - registers TetheredStair-v0
+
+        env = gym.make("TetheredStair-v0", config=scene_path, max_episode_steps=max_steps)
+        env = TaskWrapper(env, goals)
+        env = Monitor(env)
+        env.reset(seed=seed + rank)
+        env.action_space.seed(seed + rank)
+        return env
+
+    return _init
+
+
+class _Progress:
+    """tqdm progress bar as an SB3 callback (SB3's own bar needs `rich`)."""
+
+    def __new__(cls, total: int):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class P(BaseCallback):
+            def _on_training_start(self) -> None:
+                self.bar = tqdm(total=total, desc="env steps", unit="step")
+
+            def _on_step(self) -> bool:
+                self.bar.update(self.training_env.num_envs)
+                return True
+
+            def _on_training_end(self) -> None:
+                self.bar.close()
+
+        return P()
+
+
+def main(cfg: RLConfig, out: str | Path | None = None) -> Path:
+    """Train and save; returns the output folder (model.zip, config.yaml, train.json)."""
+    from stable_baselines3 import DQN, PPO
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    import envs
+
+    out_dir = Path(out) if out is not None else resolve(f"runs/{cfg.name}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
+    scene_path = str(resolve(cfg.scene))
+    scene = envs.Scene(envs.load_config(scene_path))
+    goals = task_goals(scene, cfg.tasks, np.random.default_rng(cfg.seed))
+    set_random_seed(cfg.seed)
+    fns = [make_env(scene_path, goals, cfg.max_episode_steps, i, cfg.seed) for i in range(cfg.n_envs)]
+    venv = SubprocVecEnv(fns, start_method="spawn") if cfg.n_envs > 1 else DummyVecEnv(fns)
+    venv.seed(cfg.seed)
+    try:
+        import tensorboard  # noqa: F401
+
+        tb = str(out_dir / "tb")
+    except ImportError:
+        tb = None
+    common = dict(learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed, verbose=0,
+                  tensorboard_log=tb, device="cpu")
+    if cfg.algo == "ppo":
+        model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, **common)
+    else:
+        model = DQN("MlpPolicy", venv, batch_size=cfg.batch_size, learning_starts=min(1000, cfg.total_timesteps // 4),
+                    **common)
+    callbacks = [_Progress(cfg.total_timesteps)]
+    if cfg.checkpoint_every:
+        callbacks.append(CheckpointCallback(max(1, cfg.checkpoint_every // cfg.n_envs), str(out_dir / "checkpoints"),
+                                            name_prefix=cfg.algo))
+    t0 = time.perf_counter()
+    try:
+        model.learn(cfg.total_timesteps, callback=CallbackList(callbacks))
+    finally:
+        venv.close()
+    seconds = time.perf_counter() - t0
+    tmp = out_dir / "model.tmp.zip"
+    model.save(tmp)
+    os.replace(tmp, out_dir / "model.zip")
+    info = {"algo": cfg.algo, "total_timesteps": cfg.total_timesteps, "train_seconds": seconds,
+            "goals": [list(g) for g in goals]}
+    (out_dir / "train.json").write_text(json.dumps(info, indent=2))
+    return out_dir
+
+
+def parse(argv: list[str] | None = None) -> tuple[RLConfig, Path | None]:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default=None, help="YAML (default configs/rl.yaml); an 'rl:' section is used if present")
+    ap.add_argument("--algo", choices=ALGOS, default=None)
+    ap.add_argument("--out", default=None)
+    ap.add_argument("overrides", nargs="*", help="key=value overrides")
+    a = ap.parse_args(argv)
+    over = C.parse_overrides(a.overrides)
+    if a.algo:
+        over["algo"] = a.algo
+    path = Path(a.config) if a.config else resolve("configs/rl.yaml")
+    return C.load_section(RLConfig, path, "rl", over), (Path(a.out) if a.out else None)
+
+
+if __name__ == "__main__":
+    try:
+        cfg, out = parse()
+        print(main(cfg, out))
+    except ValueError as e:
+        sys.exit(f"error: {e}")
