@@ -2,67 +2,165 @@
 
 Each family holds everything but one factor fixed: distance to walls, turn angle, action
 length, tether length, tether contacts, visibility; plus the two acceptance checks (a
-short straight path in the open middle; a railing-hugging path with sharp turns). The
-feature values printed come from risk.path_features. Last line: JSON with the rates.
+short straight path in the open middle; a railing-hugging path with sharp turns) and the
+reference paths to the two viewpoints (:func:`envs.reference_paths`). The paths are not
+hard-coded: each family fixes a move pattern and the feature values it wants (from
+``risk.path_features``, never recomputed here), and :func:`place` searches the env's grid
+for the first start cell (in index order) where the whole path is free and matches, so a
+scene change moves the paths with it. Last line: JSON with the rates.
 
-    python benchmarks/failure_profile.py [--trials 200] [--workers 2]
+    python benchmarks/failure_profile.py [--trials 200] [--workers 2] [--viewpoint-trials N]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import dataclass
 from multiprocessing import Pool
 
 import numpy as np
 
 import risk
+from envs import reference_paths
+from envs.scene import Scene
 from envs.trial import TrialRunner
 
-
-def _line(start, step, n):
-    return [tuple(int(v) for v in np.add(start, np.multiply(k, step))) for k in range(n)]
+FEATURES = {name: i for i, name in enumerate(risk.FEATURE_NAMES)}
 
 
-def _zig(start, a, b, n):
-    path, cur = [tuple(start)], np.array(start)
-    for k in range(n - 1):
-        cur = cur + (a if k % 2 == 0 else b)
-        path.append(tuple(int(v) for v in cur))
+@dataclass(frozen=True)
+class Want:
+    """Feature bounds a placed path must meet: ``{feature: (lo, hi)}`` over every state
+    (``all``) and over the flown states 1.. (``flown``); ``tether_target`` breaks ties."""
+
+    all: tuple[tuple[str, float, float], ...] = ()
+    flown: tuple[tuple[str, float, float], ...] = ()
+    tether_target: float = 2.0
+
+
+OPEN = (("distance", 0.7, 9.0), ("visibility", 1.0, 1.0), ("tether_contacts", 0, 0))
+"""Open middle: >= 0.7 m (about three cells) to the nearest occupied cell, in full view, no contact."""
+
+
+def pattern_path(start, moves) -> list[tuple[int, ...]]:
+    """Cells visited from ``start`` by the move list ``moves``."""
+    path = [tuple(int(v) for v in start)]
+    for m in moves:
+        path.append(tuple(int(a + b) for a, b in zip(path[-1], m)))
     return path
 
 
-FAMILIES: dict[str, list[tuple[str, list]]] = {
-    "distance": [(f"x={x}", _line((x, 5, 21), (0, 1, 0), 6)) for x in (8, 12, 13, 14)],
-    "turn": [
-        ("0deg", _line((6, 6, 20), (1, 0, 0), 7)),
-        ("45deg", _zig((6, 6, 20), (1, 0, 0), (1, 1, 0), 7)),
-        ("90deg", _zig((6, 6, 20), (1, 0, 0), (0, 1, 0), 7)),
-        ("135deg", _zig((6, 6, 20), (1, 0, 0), (-1, 1, 0), 7)),
-    ],
-    "action_length": [
-        ("1cell", _line((6, 5, 19), (1, 0, 0), 6)),
-        ("sqrt2", _line((6, 5, 19), (1, 1, 0), 6)),
-        ("sqrt3", _line((6, 5, 17), (1, 1, 1), 6)),
-    ],
-    "tether_length": [(f"x={x}", _line((x, 6, 21), (0, 1, 0), 5)) for x in (3, 7, 11)],
-    "contacts": [
-        ("over_rail", _line((6, 8, 17), (0, 0, -1), 6)),
-        ("under_rail", [(2, 8, 18), (3, 8, 18), (4, 8, 18), (5, 8, 18), (6, 8, 17), (7, 8, 16), (8, 8, 15), (8, 8, 14), (8, 8, 13), (8, 8, 12), (8, 8, 11)][5:]),
-    ],
-    "visibility": [
-        ("visible", _line((6, 8, 20), (0, 0, -1), 4)),
-        ("occluded", _line((6, 8, 12), (0, 0, -1), 4)),
-    ],
-    "checks": [
-        ("short_straight_open", _line((7, 7, 20), (0, 1, 0), 5)),
-        ("railing_sharp_turns", _zig((5, 10, 14), (1, 0, 0), (-1, 0, 0), 8)),
-    ],
-}
-VIEWPOINT_PATHS = {
-    "green": [(2, 8, 18), (3, 8, 18), (4, 8, 18), (5, 8, 18), (6, 8, 17), (7, 8, 16), (8, 8, 15), (8, 8, 14), (8, 8, 13), (8, 8, 12), (8, 8, 11), (8, 8, 10)],
-    "red": [(2, 8, 18), (3, 8, 18), (4, 8, 18), (5, 8, 18), (6, 8, 17), (7, 8, 16), (8, 8, 15), (8, 8, 14), (8, 7, 13), (8, 6, 12), (8, 5, 11), (8, 4, 10), (8, 3, 10), (8, 2, 9)],
-}
+def _ok(f: np.ndarray, want: Want) -> bool:
+    for rows, bounds in ((f, want.all), (f[1:], want.flown)):
+        for name, lo, hi in bounds:
+            col = rows[:, FEATURES[name]]
+            if col.min() < lo - 1e-9 or col.max() > hi + 1e-9:
+                return False
+    return True
+
+
+def place(scene: Scene, patterns: list[list[tuple[int, int, int]]], want: Want | list[Want]) -> list[list[tuple]]:
+    """One start cell for all ``patterns`` (move lists) such that every path is free and
+    meets its :class:`Want`; among the matches the one whose tether lengths are nearest
+    ``tether_target``. Raises RuntimeError when the grid holds no such placement."""
+    grid, ctx = scene.grid, scene.feature_context
+    wants = want if isinstance(want, list) else [want] * len(patterns)
+    best, best_score = None, np.inf
+    for start in map(tuple, np.argwhere(grid.viable)):
+        paths = [pattern_path(start, m) for m in patterns]
+        if not all(grid.is_feasible(p) for p in paths):
+            continue
+        score, ok = 0.0, True
+        for p, w in zip(paths, wants):
+            f = risk.path_features(ctx, p)
+            if not _ok(f, w):
+                ok = False
+                break
+            score += abs(f[:, FEATURES["tether_length"]].mean() - w.tether_target)
+        if ok and score < best_score:
+            best, best_score = paths, score
+    if best is None:
+        raise RuntimeError(f"no free placement of {patterns} meeting {wants}")
+    return best
+
+
+def families(scene: Scene) -> dict[str, list[tuple[str, list]]]:
+    """The profile's path families, placed on ``scene``'s grid."""
+    X, Y, XY, XYZ = (1, 0, 0), (0, 1, 0), (1, 1, 0), (1, 1, -1)
+    fam: dict[str, list[tuple[str, list]]] = {}
+
+    def level(label, moves, want):
+        # ``moves``: one move list, or several alternatives tried in order.
+        alts = moves if isinstance(moves[0], list) else [moves]
+        for m in alts[:-1]:
+            try:
+                return (label, place(scene, [m], want)[0])
+            except RuntimeError:
+                pass
+        return (label, place(scene, [alts[-1]], want)[0])
+
+    # Distance: a straight 5-state line at constant clearance, in view, no contact.
+    rest = (("visibility", 1.0, 1.0), ("tether_contacts", 0, 0))
+    fam["distance"] = [
+        level(f"d={d:.2f}", [X] * 4 if d > 0.3 else [Y] * 4, Want(all=(("distance", d, hi), *rest)))
+        for d, hi in ((0.75, 9.0), (0.5, 0.5), (0.25, 0.25))
+    ]
+    # Turn: 6 states alternating two diagonal moves of equal length (sqrt2 cells), so only
+    # the angle between them changes (4 turns); each level placed in the open.
+    turns = {"0deg": (XY, XY), "60deg": (XY, (1, 0, 1)), "120deg": (XY, (-1, 0, 1)), "180deg": (XY, (-1, -1, 0))}
+    def zig(a, b, flip_z=False):
+        b = (b[0], b[1], -b[2]) if flip_z else b  # climbing or descending: the same angle
+        return [a if k % 2 == 0 else b for k in range(5)]
+
+    fam["turn"] = [level(lab, [zig(a, b), zig(a, b, True)], Want(all=OPEN)) for lab, (a, b) in turns.items()]
+    # Action length: 5 equal moves of 1, sqrt2, sqrt3 cells from one start in the open.
+    lens = {"1cell": X, "sqrt2": XY, "sqrt3": XYZ}
+    fam["action_length"] = list(zip(lens, place(scene, [[m] * 4 for m in lens.values()], Want(all=OPEN))))
+    # Tether length: a straight 5-state line in the open at increasing tether length.
+    fam["tether_length"] = [
+        level(f"L={t:.0f}m", [Y] * 4, Want(all=(*OPEN, ("tether_length", t - 0.4, t + 0.4)), tether_target=t))
+        for t in (1.0, 2.0, 3.0)
+    ]
+    # Contacts: a straight 5-state line, away from walls, with 0 / 1 taut-tether contacts (two
+    # contacts only occur next to walls on this grid, which would confound distance).
+    fam["contacts"] = [
+        level(f"c={c}", [[Y] * 4, [X] * 4, [(0, 0, -1)] * 4],
+              Want(all=(("distance", 0.35, 9.0), ("tether_contacts", c, c)), tether_target=2.5))
+        for c in (0, 1)
+    ]
+    # Visibility: in view vs occluded, both with the tether over one railing (the camera
+    # sits at the tether anchor, so occlusion without a contact does not occur here).
+    fam["visibility"] = [
+        level(f"v={lab}", [[Y] * 3, [X] * 3, [(0, 0, -1)] * 3, [(0, -1, 0)] * 3, [(-1, 0, 0)] * 3],
+              Want(all=(("distance", 0.35, 9.0), ("visibility", lo, hi), ("tether_contacts", 1, 1)), tether_target=2.2))
+        for lab, lo, hi in (("0.3-0.5", 0.3, 0.5), ("0", 0.0, 0.0))
+    ]
+    fam["checks"] = [
+        level("short_straight_open", [Y] * 4, Want(all=OPEN)),
+        ("railing_sharp_turns", railing_zigzag(scene)),
+    ]
+    return fam
+
+
+def railing_zigzag(scene: Scene) -> list[tuple]:
+    """8 states hugging a railing (every state one cell from an occupied cell, the nearest
+    box within 0.55 m a railing) with 135-degree turns: back and forth along the rail."""
+    grid, ctx = scene.grid, scene.feature_context
+    pats = [[(1, 0, 0) if k % 2 == 0 else (-1, s, 0) for k in range(7)] for s in (1, -1)]
+    pats += [[(0, 1, 0) if k % 2 == 0 else (s, -1, 0) for k in range(7)] for s in (1, -1)]
+    for start in map(tuple, np.argwhere(grid.viable)):
+        for moves in pats:
+            p = pattern_path(start, moves)
+            if not grid.is_feasible(p):
+                continue
+            f = risk.path_features(ctx, p)
+            if f[:, 0].max() > 0.36:
+                continue
+            if all(scene.kind_at(grid.cell_to_world(c), 0.55) == "railing" for c in p):
+                return p
+    raise RuntimeError("no railing-hugging zigzag on this grid")
+
 
 _RUNNER: TrialRunner | None = None
 
@@ -72,11 +170,11 @@ def _fly(job):
     if _RUNNER is None:
         _RUNNER = TrialRunner()
     path, seed = job
-    rec = _RUNNER.fly_path(path, seed)
-    return rec.failure_reason
+    return _RUNNER.fly_path(path, seed).failure_reason
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of k successes in n trials."""
     if n == 0:
         return (0.0, 1.0)
     ph = k / n
@@ -86,34 +184,30 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return (max(0.0, c - h), min(1.0, c + h))
 
 
-def main(trials: int = 200, workers: int = 2) -> dict:
+def main(trials: int = 200, workers: int = 2, viewpoint_trials: int | None = None) -> dict:
     r = TrialRunner()
     ctx = r.scene.feature_context
-    cases = [(fam, lab, path) for fam, items in FAMILIES.items() for lab, path in items]
-    cases += [("viewpoints", k, v) for k, v in VIEWPOINT_PATHS.items()]
-    valid = []
-    for fam, lab, path in cases:
-        try:
-            r.grid.check_path(path)
-            valid.append((fam, lab, path))
-        except ValueError as exc:
-            print(f"skipping {fam}/{lab}: {exc}")
-    cases = valid
-    jobs = [(path, s) for _, _, path in cases for s in range(trials)]
+    cases = [(fam, lab, path) for fam, items in families(r.scene).items() for lab, path in items]
+    cases += [("viewpoints", k, v) for k, v in reference_paths(r.scene).items()]
+    r.close()
+    n_of = [viewpoint_trials or trials if fam == "viewpoints" else trials for fam, _, _ in cases]
+    jobs = [(path, s) for (_, _, path), n in zip(cases, n_of) for s in range(n)]
     with Pool(workers) as pool:
         reasons = pool.map(_fly, jobs, chunksize=max(1, trials // 4))
     out: dict = {}
+    first = np.concatenate([[0], np.cumsum(n_of)])
     for i, (fam, lab, path) in enumerate(cases):
-        rs = reasons[i * trials : (i + 1) * trials]
+        n = n_of[i]
+        rs = reasons[first[i] : first[i] + n]
         k = sum(x is not None for x in rs)
-        lo, hi = wilson(k, trials)
+        lo, hi = wilson(k, n)
         f = risk.path_features(ctx, path)
-        counts = {x: rs.count(x) for x in set(rs) if x is not None}
-        print(f"{fam:14s} {lab:22s} n={len(path):2d} fail={k / trials:.3f} [{lo:.3f}, {hi:.3f}] "
+        counts = {x: rs.count(x) for x in sorted(set(rs) - {None})}
+        print(f"{fam:14s} {lab:20s} n={len(path):2d} trials={n} fail={k / n:.3f} [{lo:.3f}, {hi:.3f}] "
               f"min_dist={f[:, 0].min():.2f} min_vis={f[:, 1].min():.2f} max_turn={f[:, 3].max():.2f} "
-              f"max_len={f[:, 2].max():.2f} tether={f[-1, 4]:.2f} contacts={f[:, 5].max():.0f} {counts}")
-        out.setdefault(fam, {})[lab] = round(k / trials, 4)
-    r.close()
+              f"max_len={f[:, 2].max():.2f} tether={f[:, 4].mean():.2f} contacts={f[:, 5].max():.0f} {counts} "
+              f"start={path[0]}")
+        out.setdefault(fam, {})[lab] = {"rate": round(k / n, 4), "ci95": [round(float(lo), 4), round(float(hi), 4)], "trials": n}
     return out
 
 
@@ -121,5 +215,6 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--trials", type=int, default=200)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--viewpoint-trials", type=int, default=None, help="trials per reference path (default --trials)")
     a = ap.parse_args()
-    print(json.dumps(main(a.trials, a.workers)))
+    print(json.dumps(main(a.trials, a.workers, a.viewpoint_trials)))

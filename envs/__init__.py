@@ -4,13 +4,14 @@
 collection: :class:`envs.trial.TrialRunner` / :func:`envs.trial.fly_path`.
 Modules: config (typed YAML settings), scene (geometry -> pybullet bodies + grid),
 controller (cascaded PID), uav, tether, disturbances, failure, sim (one flight), trial,
-tethered_stair (the env). ``envs`` imports ``risk`` only.
+tethered_stair (the env), reference (reference paths to the viewpoints). ``envs`` imports ``risk`` only.
 """
 
 import gymnasium
 
 from .config import ConfigError, StairConfig, config_hash, load_config
 from .failure import FAILURE_REASONS
+from .reference import REFERENCE_PATHS, reference_paths
 from .scene import Scene
 from .trial import TrialRecord, TrialRunner, fly_path
 
@@ -21,6 +22,8 @@ __all__ = [
     "config_hash",
     "Scene",
     "FAILURE_REASONS",
+    "REFERENCE_PATHS",
+    "reference_paths",
     "TrialRecord",
     "TrialRunner",
     "fly_path",

@@ -197,7 +197,7 @@ class ControllerConfig:
     """Position loop integral gains [1/s^3]."""
     pos_kd: Vec3 = (4.0, 4.0, 5.0)
     """Position loop derivative gains [1/s]."""
-    integral_limit: float = 0.5
+    integral_limit: float = 1.0
     """Anti-windup bound on the position error integral [m s]."""
     max_tilt: float = 0.5
     """Largest commanded tilt [rad]."""
@@ -221,9 +221,10 @@ class TetherConfig:
     """Linear velocity damping of each link (pybullet linearDamping): air drag on the cable."""
     friction: float = 0.8
     """Link-obstacle friction coefficient (rubbing on railings)."""
-    slack: float = 1.08
-    """The spool keeps paid-out length = slack x straight anchor-UAV distance + slack_extra."""
-    slack_extra: float = 0.15
+    slack: float = 1.0
+    """The spool keeps paid-out length = slack x straight anchor-UAV distance + slack_extra
+    (near taut, as the paper's taut-tether model assumes; more slack drapes the cable on rails)."""
+    slack_extra: float = 0.05
     """Extra paid-out length [m] above the straight distance."""
     reel_rate: float = 1.0
     """Largest pay-out / reel-in speed [m/s]."""
@@ -249,25 +250,31 @@ class DisturbanceConfig:
     """Correlation time [s] of the turbulence (Ornstein-Uhlenbeck)."""
     torque_ratio: float = 0.05
     """Turbulent torque std [N m] per unit of turbulent force std [N] (rotor asymmetry)."""
-    turn_gain: float = 0.45
-    """Wake transient force (fraction of weight) after a turn of pi rad, scaled by (1 - cos)/2."""
+    turn_gain: float = 0.25
+    """Mean wake transient force (fraction of weight) after a turn of pi rad, scaled by sin(theta/2)."""
     accel_gain: float = 0.25
-    """Wake transient force (fraction of weight) per metre of move length beyond one cell."""
+    """Mean wake transient force (fraction of weight) per cell of move length beyond one cell."""
     transient_tau: float = 0.5
     """Decay time [s] of turn and acceleration transients."""
     loc_noise_base: float = 0.01
     """Localisation noise std [m] with full visibility."""
-    loc_noise_vis: float = 0.04
+    loc_noise_vis: float = 0.12
     """Extra localisation noise std [m] when the UAV is fully occluded from the camera."""
+    rail_clutter: float = 0.15
+    """Margin [m] by which railings occlude the UAV from the camera's tracker (0 = bare bars)."""
+    loc_noise_range: float = 0.01
+    """Extra localisation noise std [m] per metre of paid-out tether (range to the camera)."""
     loc_tau: float = 0.3
     """Correlation time [s] of the localisation error."""
     vel_noise: float = 0.05
     """Velocity estimate noise std [m/s]."""
-    tether_bias: float = 0.08
-    """Localisation bias [m] per tether contact (the tether-angle estimate assumes a straight tether)."""
+    tether_bias: float = 0.04
+    """RMS localisation bias [m] per tether link touching an obstacle (tether-angle estimate assumes a straight tether)."""
     tether_pull: float = 0.02
     """Spool tension [N] per metre of paid-out tether (grows with length)."""
-    snag_rate: float = 0.25
+    tether_sway: float = 0.022
+    """Std of the tether's swaying tug, as a fraction of the UAV weight per metre paid out."""
+    snag_rate: float = 0.09
     """Snag hazard [1/s] per link touching an obstacle."""
     snag_release_rate: float = 0.7
     """Rate [1/s] at which a snagged link frees itself."""
@@ -283,7 +290,7 @@ class FailureConfig:
     """... for this long [s] is an 'oscillation' failure."""
     lost_localisation_time: float = 1.0
     """A snag held this long [s] loses localisation: a 'tether_contact' failure."""
-    contact_time: float = 8.0
+    contact_time: float = 12.0
     """Tether touching obstacles continuously this long [s] is also a 'tether_contact' failure."""
 
 

@@ -16,21 +16,40 @@ Confined-flow turbulence
     ``c`` the surface clearance [m] and ``w`` the narrowest ray-cast free width through
     the UAV [m], plus a proportional torque (uneven inflow across the rotors).
 Transients after sharp turns and long accelerations
-    Reversing direction flies the rotors into their own wake, and a long acceleration
-    tilts the UAV for longer, building a wake it then decelerates into. At the start of
-    every move a force pulse of random direction and magnitude
-    ``m g (turn_gain (1 - cos theta) / 2 + accel_gain (l / res - 1))`` is injected,
-    decaying with ``transient_tau``.
+    Reversing direction flies the rotors into their own wake (the descending column of
+    air left behind), and a longer leg keeps the UAV tilted and accelerating for longer:
+    it leaves its settled downwash column, and braking at the end it decelerates into
+    the wake it built (the vortex-ring onset that makes short hops benign). At the start
+    of every move a force pulse of mean magnitude
+    ``m g (turn_gain sin(theta / 2) + accel_gain (l / res - 1))`` is injected, decaying
+    with ``transient_tau``: ``sin(theta / 2)`` is the share of the cruise velocity
+    reversed by a turn of ``theta`` (``|v_2 - v_1| = 2 v sin(theta / 2)``, the momentum
+    the rotors push into the old wake), ``l`` the move length. Direction uniform and
+    magnitude exponential (the phase of the shed vortices when the move starts is random,
+    and now and then a vortex ring hits squarely), so the failure probability grows
+    smoothly with turn angle and move length instead of switching at a threshold.
 Localisation noise
     The UAV is localised by the ground robot's camera (and the tether angle): the error
     is an OU process whose std grows as the UAV is occluded, ``loc_noise_base +
-    loc_noise_vis (1 - v)`` with ``v`` the share of free camera rays to the UAV; each
-    tether contact adds a bias of ``tether_bias`` in a random direction (the tether-angle
-    estimate assumes a straight tether). The controller sees the noisy estimate.
-Tether drag and tension
+    loc_noise_vis (1 - v)`` with ``v`` the share of free camera rays to the UAV (centre
+    and +-radius on each axis). Walls block a ray; so does a railing bar passing within
+    ``rail_clutter`` of it: the tracker segments the UAV's silhouette against the
+    background, and a bar across or right next to the silhouette breaks the segment (the
+    planner's grid, inflated by the UAV radius, treats railings as near-solid for the
+    same reason). The std also grows with range, ``loc_noise_range``
+    per metre of tether paid out (a pixel error is a larger metric error far away, and
+    the tether-angle estimate degrades as the cable sags over a longer span); while
+    links touch obstacles the estimate carries a bias of RMS ``tether_bias`` per touching
+    link, Gaussian and mostly horizontal, redrawn when the count changes (the
+    tether-angle estimate assumes a straight tether; how wrong it is depends on how the
+    cable bends over the edge). The controller sees the noisy estimate.
+Tether drag, tension and sway
     The chain's own mass and link damping (see :mod:`envs.tether`) grow with its length;
     in addition the spool's tension, ``tether_pull`` per metre paid out, pulls the UAV
-    towards the anchor.
+    towards the anchor, and the cable sways in the recirculating rotor wash of the
+    stairwell: every metre of it catches gusts, and a longer span swings with a longer
+    period and larger amplitude, so the tug it passes to the UAV is an OU force (time
+    constant ``turbulence_tau``) of std ``m g tether_sway L`` for ``L`` metres paid out.
 Snagging
     Each link touching an obstacle catches (is pinned) at hazard ``snag_rate`` and frees
     itself at ``snag_release_rate``.
@@ -81,6 +100,7 @@ class Disturbances:
         self.res = resolution
         self.rng = rng
         self.turb = np.zeros(3)
+        self.sway = np.zeros(3)
         self.turb_t = np.zeros(3)
         self.loc = np.zeros(3)
         self.transient = np.zeros(3)
@@ -96,10 +116,10 @@ class Disturbances:
         if prev_move is not None and np.linalg.norm(prev_move) > 0 and length > 0:
             pm = np.asarray(prev_move, float)
             cos = float(np.clip(pm @ move / (np.linalg.norm(pm) * length), -1, 1))
-        mag = self.mg * (c.turn_gain * (1 - cos) / 2 + c.accel_gain * max(0.0, length / self.res - 1.0))
+        mean = self.mg * (c.turn_gain * np.sqrt((1 - cos) / 2) + c.accel_gain * max(0.0, length / self.res - 1.0))
         d = self.rng.normal(size=3)
-        d /= max(np.linalg.norm(d), 1e-9)
-        self.transient = self.transient + mag * d
+        mag = mean * self.rng.exponential()
+        self.transient = self.transient + mag * d / max(np.linalg.norm(d), 1e-9)
         return mag
 
     def step(self, dt: float, clearance: float, gap_width: float, visibility: float, n_contacts: int,
@@ -130,16 +150,17 @@ class Disturbances:
         self.turb = self._ou(self.turb, sigma, c.turbulence_tau, dt)
         self.turb_t = self._ou(self.turb_t, c.torque_ratio * sigma, c.turbulence_tau, dt)
         self.transient = self.transient * np.exp(-dt / c.transient_tau)
-        sig_loc = c.loc_noise_base + c.loc_noise_vis * (1.0 - float(np.clip(visibility, 0, 1)))
+        self.sway = self._ou(self.sway, self.mg * c.tether_sway * tether_length, c.turbulence_tau, dt)
+        sig_loc = (c.loc_noise_base + c.loc_noise_vis * (1.0 - float(np.clip(visibility, 0, 1)))
+                   + c.loc_noise_range * tether_length)
         self.loc = self._ou(self.loc, sig_loc, c.loc_tau, dt)
         if n_contacts != self._bias_contacts:
-            d = self.rng.normal(size=3)
-            d[2] *= 0.3
-            self.bias = c.tether_bias * n_contacts * d / max(np.linalg.norm(d), 1e-9)
+            d = self.rng.normal(size=3) * np.array([1.0, 1.0, 0.3]) / np.sqrt(2.09)
+            self.bias = c.tether_bias * n_contacts * d
             self._bias_contacts = n_contacts
         vel_err = self.rng.normal(scale=c.vel_noise, size=3)
         pull = c.tether_pull * tether_length * np.asarray(to_anchor, float)
-        return DisturbanceSample(self.turb + self.transient + pull, self.turb_t.copy(), self.loc + self.bias, vel_err, sigma)
+        return DisturbanceSample(self.turb + self.transient + self.sway + pull, self.turb_t.copy(), self.loc + self.bias, vel_err, sigma)
 
     def snag_draws(self, touching: list[int], snagged: list[int], dt: float) -> tuple[list[int], list[int]]:
         """Which touching links catch and which snagged links free themselves this step."""

@@ -20,12 +20,12 @@ import risk
 
 from .config import ConfigError, StairConfig
 
-__all__ = ["Box", "Scene", "BodyIds", "build_bodies", "KIND_WALL", "KIND_RAILING", "KIND_ROBOT"]
+__all__ = ["Box", "Scene", "BodyIds", "build_bodies", "KIND_WALL", "KIND_RAILING", "KIND_ROBOT", "GROUP_CLUTTER"]
 
 KIND_WALL, KIND_RAILING, KIND_ROBOT = "wall", "railing", "robot"
 
 # Collision filter groups (pybullet: a pair collides when group_a & mask_b and group_b & mask_a).
-GROUP_ENV, GROUP_UAV, GROUP_TETHER = 1, 2, 4
+GROUP_ENV, GROUP_UAV, GROUP_TETHER, GROUP_CLUTTER = 1, 2, 4, 8
 
 _COLOURS = {KIND_WALL: (0.75, 0.75, 0.72, 1.0), KIND_RAILING: (0.55, 0.35, 0.2, 1.0), KIND_ROBOT: (0.2, 0.4, 0.8, 1.0)}
 
@@ -211,12 +211,15 @@ class Scene:
         return self.boxes[i].kind if d[i] <= radius else None
 
 
-def build_bodies(scene: Scene, client: int, visual: bool = False) -> BodyIds:
+def build_bodies(scene: Scene, client: int, visual: bool = False, clutter_margin: float = 0.0) -> BodyIds:
     """Create the static scene in pybullet: compound collision bodies per kind (wall,
     railing, robot). pybullet 3.2.7 keeps at most 16 children of a compound shape
     (``createCollisionShapeArray`` silently drops the rest, and ``createVisualShapeArray``
     crashes beyond ~16), so boxes go in chunks of 16. Body ids tell railings from walls.
-    With ``visual`` also add visual-only bodies for rendering.
+    With ``visual`` also add visual-only bodies for rendering. With ``clutter_margin`` > 0
+    also add ray-only copies of the railings grown by that margin (group
+    ``GROUP_CLUTTER``, colliding with nothing): what the localising camera's tracker
+    cannot see the UAV through (see :mod:`envs.disturbances`).
     """
     by_kind: dict[str, list[int]] = {}
     chunk = 16
@@ -243,4 +246,13 @@ def build_bodies(scene: Scene, client: int, visual: bool = False) -> BodyIds:
             p.setCollisionFilterGroupMask(body, -1, GROUP_ENV, GROUP_UAV | GROUP_TETHER, physicsClientId=client)
             p.changeDynamics(body, -1, lateralFriction=0.8, restitution=0.0, physicsClientId=client)
             by_kind.setdefault(kind, []).append(body)
+    rails = [b for b in scene.boxes if b.kind == KIND_RAILING] if clutter_margin > 0 else []
+    for lo in range(0, len(rails), chunk):
+        part = rails[lo : lo + chunk]
+        col = p.createCollisionShapeArray(
+            shapeTypes=[p.GEOM_BOX] * len(part), halfExtents=[(b.half + clutter_margin).tolist() for b in part],
+            collisionFramePositions=[b.centre.tolist() for b in part], physicsClientId=client,
+        )
+        body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=col, basePosition=[0, 0, 0], physicsClientId=client)
+        p.setCollisionFilterGroupMask(body, -1, GROUP_CLUTTER, 0, physicsClientId=client)
     return BodyIds(by_kind)

@@ -23,7 +23,7 @@ from .config import StairConfig
 from .controller import CascadedPID
 from .disturbances import Disturbances
 from .failure import FailureDetector
-from .scene import GROUP_ENV, KIND_RAILING, Scene, build_bodies
+from .scene import GROUP_CLUTTER, GROUP_ENV, KIND_RAILING, Scene, build_bodies
 from .tether import Tether
 from .uav import Quadrotor, UAVState
 
@@ -92,7 +92,7 @@ class StairSim:
         p.setPhysicsEngineParameter(
             numSolverIterations=cfg.sim.solver_iterations, deterministicOverlappingPairs=1, physicsClientId=c
         )
-        self.bodies = build_bodies(self.scene, c, visual=self.visual)
+        self.bodies = build_bodies(self.scene, c, visual=self.visual, clutter_margin=cfg.disturbances.rail_clutter)
         self.env_ids = set(self.bodies.kind_of)
         self.railing_ids = set(self.bodies.by_kind.get(KIND_RAILING, []))
         start = self.scene.cell_centre(start_cell)
@@ -172,17 +172,19 @@ class StairSim:
 
     # -- one control step ----------------------------------------------------------------------
     def _sense(self, st: UAVState) -> tuple[float, float, float]:
-        """Clearance [m], narrowest gap [m] and camera visibility [0, 1] from the real scene."""
+        """Clearance [m], narrowest gap [m] and camera visibility [0, 1] (share of 7 rays from
+        the camera to the UAV centre and +-radius along each axis) from the real scene."""
         r = self.cfg.uav.radius
         pos = st.pos
         cam = self.scene.camera
-        offs = np.array([[0, 0, 0], [r, 0, 0], [-r, 0, 0], [0, r, 0], [0, -r, 0]], float)
-        froms = [pos.tolist()] * len(RAY_DIRECTIONS) + [cam.tolist()] * len(offs)
-        tos = [(pos + RAY_RANGE * u).tolist() for u in RAY_DIRECTIONS] + [(pos + o).tolist() for o in offs]
-        hits = p.rayTestBatch(froms, tos, collisionFilterMask=GROUP_ENV, physicsClientId=self.client)
-        frac = np.array([h[2] if h[0] >= 0 else 1.0 for h in hits])
-        self.ranges = frac[: len(RAY_DIRECTIONS)] * RAY_RANGE
-        visibility = float(np.mean(frac[len(RAY_DIRECTIONS):] >= 0.999))
+        offs = np.array([[0, 0, 0], [r, 0, 0], [-r, 0, 0], [0, r, 0], [0, -r, 0], [0, 0, r], [0, 0, -r]], float)
+        hits = p.rayTestBatch([pos.tolist()] * len(RAY_DIRECTIONS), [(pos + RAY_RANGE * u).tolist() for u in RAY_DIRECTIONS],
+                              collisionFilterMask=GROUP_ENV, physicsClientId=self.client)
+        self.ranges = np.array([h[2] if h[0] >= 0 else 1.0 for h in hits]) * RAY_RANGE
+        # Camera -> UAV: walls occlude, and so do railings grown by the tracker's clutter margin.
+        hits = p.rayTestBatch([cam.tolist()] * len(offs), [(pos + o).tolist() for o in offs],
+                              collisionFilterMask=GROUP_ENV | GROUP_CLUTTER, physicsClientId=self.client)
+        visibility = float(np.mean([h[0] < 0 or h[2] >= 0.999 for h in hits]))
         gap = min(self.ranges[i] + self.ranges[j] for i, j in _OPPOSITE_PAIRS)
         clearance = self.scene.clearance(pos) - r
         return clearance, gap, visibility

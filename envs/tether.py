@@ -149,8 +149,12 @@ class Tether:
         want = self.target_length(straight) - len(self.links) * L
         rate = self.cfg.reel_rate * dt
         self.e = float(np.clip(want, e_actual - rate, e_actual + rate))
-        if e_actual > L and len(self.links) < self.cfg.max_links:
-            self._pay_out_link(near, u, e_actual - L)
+        # A new link is born when the spool wants more than a link out, or when a pull has
+        # dragged the held end a quarter link beyond (the brake slips). Not merely at
+        # e_actual > L: right after a reel-in the next link's near end sits about a link
+        # from the anchor, and paying it straight back out would stall the reel-in.
+        if (self.e > L or e_actual > 1.25 * L) and len(self.links) < self.cfg.max_links:
+            self._pay_out_link(near, u, max(self.e, e_actual) - L)
             return
         if self.e < 0 and len(self.links) > 1:
             self._reel_in_link()

@@ -21,7 +21,7 @@ QUIET = {
     "disturbances.turbulence_base": 0.0, "disturbances.turbulence_wall": 0.0, "disturbances.turbulence_gap": 0.0,
     "disturbances.turn_gain": 0.0, "disturbances.accel_gain": 0.0, "disturbances.loc_noise_base": 0.0,
     "disturbances.loc_noise_vis": 0.0, "disturbances.vel_noise": 0.0, "disturbances.tether_bias": 0.0,
-    "disturbances.snag_rate": 0.0,
+    "disturbances.snag_rate": 0.0, "disturbances.tether_sway": 0.0, "disturbances.loc_noise_range": 0.0,
 }
 
 
@@ -138,17 +138,41 @@ def test_quiet_short_path_succeeds_and_record_fields(quiet_runner):
 
 
 def test_tether_pays_out_and_reels_in(quiet_runner):
+    # Out-and-back flight: the spool pays cable out on the way out and reels it back in
+    # (links are taken in) on the way back.
+    sim = quiet_runner.sim
     start = quiet_runner.scene.start_cell
-    out = _straight(start, 8)
-    quiet_runner.fly_path(out, seed=0)
-    long = quiet_runner.sim.tether.length
-    n_long = len(quiet_runner.sim.tether.links)
-    assert long > 1.5 and n_long >= 4
+    out = _straight(start, 9)
+    assert sim.reset(start, np.random.default_rng(0)) is None
+    n0, l0 = len(sim.tether.links), sim.tether.length
+    for cell in out[1:]:
+        assert sim.fly_to(cell).reason is None
+    n_far, l_far = len(sim.tether.links), sim.tether.length
+    assert l_far > l0 + 1.2 and n_far >= n0 + 3
+    for cell in out[-2::-1]:
+        assert sim.fly_to(cell).reason is None
+    n_back, l_back = len(sim.tether.links), sim.tether.length
+    assert n_back <= n0 + 1 and l_back < l_far - 1.2
+    straight = np.linalg.norm(sim.state.pos - quiet_runner.scene.anchor)
+    assert abs(l_back - sim.tether.target_length(straight)) < 0.3
+
+
+def test_reference_paths_fit_the_scene():
+    refs = envs.reference_paths()
+    sc = Scene(load_config())
+    ctx = sc.feature_context
+    assert set(refs) == {"red", "red_direct", "green", "green_direct"}
+    for name, path in refs.items():
+        assert path[0] == sc.start_cell and path[-1] == sc.viewpoint_cells[name.split("_")[0]]
+    for vp in ("red", "green"):
+        good, direct = (risk.path_features(ctx, refs[k]) for k in (vp, f"{vp}_direct"))
+        assert good[:, 0].min() > direct[:, 0].min()  # the good path keeps more clearance
+    with pytest.raises(ValueError, match="does not"):
+        envs.reference_paths(load_config(**{"scene.start": [0.875, 2.125, 4.625]}))
 
 
 def test_same_seed_same_outcome_different_seeds_differ(runner):
-    sc = runner.scene
-    path = _red_path(sc)
+    path = envs.reference_paths(runner.scene)["green"]
     a = runner.fly_path(path, seed=3)
     b = runner.fly_path(path, seed=3)
     assert (a.success, a.failed_state, a.failure_reason) == (b.success, b.failed_state, b.failure_reason)
@@ -157,17 +181,7 @@ def test_same_seed_same_outcome_different_seeds_differ(runner):
     assert len(outcomes) > 1
 
 
-def _red_path(sc):
-    return [(2, 8, 18), (3, 8, 18), (4, 8, 17), (5, 7, 16), (5, 7, 15), (5, 7, 14), (6, 6, 13), (7, 5, 12), (8, 4, 11), (8, 3, 10), (8, 2, 9)]
-
-
 # -- failure reasons, each provoked by a path built for it --------------------------------------
-def _reason_of(runner, path, seeds=range(3)):
-    return [runner.sim_reason for runner in []] or [
-        (r.failure_reason, r.failed_state) for r in (runner.fly_path(path, s) for s in seeds)
-    ]
-
-
 def test_collision_wall(quiet_runner):
     # Fly at the wall x = 4: the last free column is x index 14; index 15 is inside the wall's inflation.
     sc = quiet_runner.scene
@@ -219,13 +233,20 @@ def test_stuck():
 
 
 def test_tether_contact():
-    # Wrap the tether over the level-2 railing and down into the well: the cable rests on the rail.
-    r = TrialRunner(load_config(**{"disturbances.snag_rate": 20.0, "failure.lost_localisation_time": 0.3}))
+    # Provoking path, default tether and failure physics, no other disturbances: over the
+    # level-2 railing (the taut tether then rests on its top rail), down the well to the
+    # green viewpoint, then back and forth below the rail. The cable lies on the rail for
+    # longer than failure.contact_time (or snags for lost_localisation_time).
+    r = TrialRunner(load_config(**{k: v for k, v in QUIET.items() if k != "disturbances.snag_rate"}))
     try:
-        path = [(2, 8, 18), (3, 8, 18), (4, 8, 18), (5, 8, 18), (6, 8, 17), (7, 8, 16), (8, 8, 15), (8, 8, 14),
-                (8, 8, 13), (8, 8, 12), (8, 8, 11), (8, 8, 10)]
-        reasons = [r.fly_path(path, k).failure_reason for k in range(3)]
-        assert "tether_contact" in reasons
+        path = envs.reference_paths(r.scene)["green"]
+        y = [7, 6, 5, 6, 7, 8, 9, 8, 7, 6, 5, 6, 7, 8]
+        path = path + [(8, v, 10) for v in y]
+        ctx = r.scene.feature_context
+        assert risk.path_features(ctx, path)[-len(y) :, 5].min() >= 1  # the taut tether wraps the rail
+        recs = [r.fly_path(path, k) for k in range(2)]
+        assert [rec.failure_reason for rec in recs] == ["tether_contact"] * 2
+        assert all(rec.failed_state > 6 for rec in recs)  # only once below the rail
     finally:
         r.close()
 
@@ -327,3 +348,12 @@ def test_rgb_array_render():
     img = env.render()
     assert img.shape == (240, 320, 3) and img.dtype == np.uint8 and img.std() > 1
     env.close()
+
+
+@pytest.mark.slow
+def test_good_reference_paths_fail_less_than_direct_ones(runner):
+    # Statistical: 30 seeds each; benchmarks/failure_profile.py runs the full profile.
+    refs = envs.reference_paths(runner.scene)
+    for vp in ("red", "green"):
+        good, direct = (sum(not runner.fly_path(refs[k], s).success for s in range(30)) for k in (vp, f"{vp}_direct"))
+        assert good < direct, (vp, good, direct)
