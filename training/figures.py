@@ -108,7 +108,7 @@ def _scene_axes(fig, n: int, scene):
     pts = scene.grid.cell_to_world(occ[:: max(1, len(occ) // 1500)])
     for i in range(n):
         ax = fig.add_subplot(1, n, i + 1, projection="3d")
-        ax.scatter(*pts.T, s=2, c="grey", alpha=0.08)
+        ax.scatter(*pts.T, s=4, c="grey", alpha=0.18, depthshade=False)
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_zlabel("z [m]")
