@@ -66,6 +66,19 @@ def _sift_down(heap, pos, dist, tie, size):
     pos[c] = i
 
 
+@njit(cache=True, inline="always")
+def _heap_pop(heap, pos, dist, tie, size, popped):
+    """Remove the minimum; marks it with position ``popped``; returns (item, new size)."""
+    top = heap[0]
+    size -= 1
+    pos[top] = popped
+    if size > 0:
+        heap[0] = heap[size]
+        pos[heap[0]] = 0
+        _sift_down(heap, pos, dist, tie, size)
+    return top, size
+
+
 @njit(cache=True)
 def directional_dijkstra(free, offsets, loc, act, B, start, goal):
     """Dijkstra from ``start``'s "no move" component until a component of ``goal`` is settled.
@@ -105,13 +118,7 @@ def directional_dijkstra(free, offsets, loc, act, B, start, goal):
     expansions = 0
     found = -1
     while size > 0:
-        c = heap[0]
-        size -= 1
-        pos[c] = -1
-        if size > 0:
-            heap[0] = heap[size]
-            pos[heap[0]] = 0
-            _sift_down(heap, pos, dist, tie, size)
+        c, size = _heap_pop(heap, pos, dist, tie, size, -1)
         done[c] = True
         expansions += 1
         u = c // B

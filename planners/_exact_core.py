@@ -23,7 +23,7 @@ from numba.typed import Dict, List
 
 from risk.grid import _segment_free, _triangle_free
 
-from ._core import _sift_down, _sift_up
+from ._core import _heap_pop, _sift_up
 
 __all__ = ["exact_tether_dijkstra", "cost_to_go_bound", "ACTIVE"]
 
@@ -94,13 +94,7 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
     counter = 1
     expansions = 0
     while size > 0:
-        lab = heap[0]
-        size -= 1
-        l_pos[lab] = -1
-        if size > 0:
-            heap[0] = heap[size]
-            l_pos[heap[0]] = 0
-            _sift_down(heap, l_pos, l_f, l_tie, size)
+        lab, size = _heap_pop(heap, l_pos, l_f, l_tie, size, -1)
         l_done[lab] = True
         expansions += 1
         u = l_cell[lab]
@@ -203,13 +197,7 @@ def cost_to_go_bound(free, offsets, node, move_min, goal):
     size = 1
     counter = 0
     while size > 0:
-        v = heap[0]
-        size -= 1
-        pos[v] = -2
-        if size > 0:
-            heap[0] = heap[size]
-            pos[heap[0]] = 0
-            _sift_down(heap, pos, dist, tie, size)
+        v, size = _heap_pop(heap, pos, dist, tie, size, -2)
         for j in range(C):
             u = v - offsets[j]  # u --move j--> v
             if not free[u] or pos[u] == -2:
