@@ -142,10 +142,10 @@ class TautTether:
         straight line, as if the UAV had flown there from the anchor.
         """
         c = tuple(int(v) for v in cell)
-        state = TetherState((), tuple(int(round(v)) for v in self.anchor), 0.0)
         if self._free(self.anchor, c):
             return TetherState((), c, 0.0)
-        return self.step(state, c)
+        at_anchor = TetherState((), tuple(int(round(v)) for v in self.anchor), 0.0)
+        return self.step(at_anchor, c)
 
     def step(self, state: TetherState, cell) -> TetherState:
         """Extend the tether by one move of the UAV to ``cell`` (memoised)."""

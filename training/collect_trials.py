@@ -193,7 +193,7 @@ def fly_paths(scene: str | Path, jobs: list[tuple[list, int]], workers: int = 0,
 # -- main side -----------------------------------------------------------------------------------
 def _plan_file(out: Path, cfg: CollectConfig, resume: bool) -> list[dict]:
     f = out / "plan.json"
-    ident = {"config": C.to_dict(cfg) | {"workers": None, "out": None}, "code_version": code_version()}
+    ident = {"config": _identity(cfg), "code_version": code_version()}
     if f.is_file():
         try:
             saved = json.loads(f.read_text())
@@ -264,6 +264,7 @@ def collect(cfg: CollectConfig, resume: bool = True, progress: bool = True) -> P
 
 
 def _identity(cfg: CollectConfig) -> dict:
+    """What the trials depend on: the config without where and how fast they are made."""
     d = C.to_dict(cfg)
     d.pop("workers")
     d.pop("out")
