@@ -129,12 +129,14 @@ def families(scene: Scene) -> dict[str, list[tuple[str, list]]]:
               Want(all=(("distance", 0.35, 9.0), ("tether_contacts", c, c)), tether_target=2.5))
         for c in (0, 1)
     ]
-    # Visibility: in view vs occluded, both with the tether over one railing (the camera
-    # sits at the tether anchor, so occlusion without a contact does not occur here).
+    # Visibility: in full view, partly and fully occluded, away from walls, each with the
+    # tether over one obstacle edge. The camera sits off the anchor, so a contact in full
+    # view occurs (occlusion with a free tether only next to walls on this grid, which would
+    # confound distance); the contact count is held fixed instead.
     fam["visibility"] = [
         level(f"v={lab}", [[Y] * 3, [X] * 3, [(0, 0, -1)] * 3, [(0, -1, 0)] * 3, [(-1, 0, 0)] * 3],
               Want(all=(("distance", 0.35, 9.0), ("visibility", lo, hi), ("tether_contacts", 1, 1)), tether_target=2.2))
-        for lab, lo, hi in (("0.3-0.5", 0.3, 0.5), ("0", 0.0, 0.0))
+        for lab, lo, hi in (("1", 1.0, 1.0), ("0.3-0.6", 0.3, 0.6), ("0", 0.0, 0.0))
     ]
     fam["checks"] = [
         level("short_straight_open", [Y] * 4, Want(all=OPEN)),

@@ -42,13 +42,16 @@ scene:
     post_spacing: 0.5
     mid_rail: 0.45
   slab_thickness: 0.2
-  # Ground robot (marsupial carrier) on level 2: body box, tether spool exit (anchor) and
-  # localising camera on its mast. Anchor and camera must lie in free cells.
+  # Ground robot (marsupial carrier) on level 2: body box, tether spool exit (anchor) on its
+  # mast, and the localising camera on a telescoping boom reaching over the landing edge,
+  # 2.4 m above the floor. Off the anchor, so that line of sight and tether contacts are not
+  # one and the same (the tether often touches an edge in full view). Anchor and camera must
+  # lie in free cells.
   robot:
     min: [0.15, 1.6, 3.0]
     max: [0.6, 2.2, 3.4]
     anchor: [0.375, 1.875, 4.375]
-    camera: [0.375, 1.875, 4.375]
+    camera: [0.875, 2.125, 5.375]
   poi: [1.0, 2.0, 3.2]          # sensor insertion point between the level-2 railings
   viewpoints:                   # the paper's two good viewpoints (world, m); snapped to cells
     red: [2.125, 0.625, 2.375]  # between the railings: above flight A, under flight C
@@ -76,6 +79,6 @@ disturbances:
   loc_noise_range: 0.01      # [m] per m of tether paid out
   tether_bias: 0.04          # [m] RMS per tether link touching an obstacle
   tether_sway: 0.022         # fraction of weight per m paid out
-  snag_rate: 0.09            # [1/s] per touching link
+  snag_rate: 0.07            # [1/s] per touching link
 failure:
   contact_time: 12.0         # [s] of unbroken tether contact loses localisation

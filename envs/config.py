@@ -263,7 +263,7 @@ class DisturbanceConfig:
     rail_clutter: float = 0.15
     """Margin [m] by which railings occlude the UAV from the camera's tracker (0 = bare bars)."""
     loc_noise_range: float = 0.01
-    """Extra localisation noise std [m] per metre of paid-out tether (range to the camera)."""
+    """Extra localisation noise std [m] per metre of paid-out tether (tether-angle estimate)."""
     loc_tau: float = 0.3
     """Correlation time [s] of the localisation error."""
     vel_noise: float = 0.05
@@ -274,7 +274,7 @@ class DisturbanceConfig:
     """Spool tension [N] per metre of paid-out tether (grows with length)."""
     tether_sway: float = 0.022
     """Std of the tether's swaying tug, as a fraction of the UAV weight per metre paid out."""
-    snag_rate: float = 0.09
+    snag_rate: float = 0.07
     """Snag hazard [1/s] per link touching an obstacle."""
     snag_release_rate: float = 0.7
     """Rate [1/s] at which a snagged link frees itself."""

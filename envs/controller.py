@@ -11,6 +11,7 @@ Frames: world (z up); body frame x forward, z along the thrust. Units: m, s, rad
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +21,11 @@ from .config import ControllerConfig, UAVConfig
 __all__ = ["CascadedPID", "ControlOutput", "quat_to_matrix"]
 
 GRAVITY = 9.81
+
+
+def _cross(a, b) -> np.ndarray:
+    """Cross product of two 3-vectors (np.cross costs ~20x more for one pair)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def quat_to_matrix(q) -> np.ndarray:
@@ -90,7 +96,7 @@ class CascadedPID:
         ref_acc = np.zeros(3) if ref_acc is None else np.asarray(ref_acc, float)
         e = np.asarray(ref_pos, float) - np.asarray(pos, float)
         lim = self.g.integral_limit
-        self.integral = np.clip(self.integral + e * self.dt, -lim, lim)
+        self.integral = np.minimum(np.maximum(self.integral + e * self.dt, -lim), lim)
         acc = self.kp * e + self.ki * self.integral + self.kd * (ref_vel - np.asarray(vel, float)) + ref_acc
         force = self.mass * (acc + np.array([0.0, 0.0, GRAVITY]))
         # Tilt limit: keep the vertical component, shrink the horizontal one.
@@ -101,16 +107,16 @@ class CascadedPID:
         if nh > hmax:
             fh = fh * (hmax / nh)
         force = np.array([fh[0], fh[1], fz])
-        z_d = force / np.linalg.norm(force)
+        z_d = force / math.sqrt(float(force @ force))
         x_c = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-        y_d = np.cross(z_d, x_c)
-        y_d /= np.linalg.norm(y_d)
-        x_d = np.cross(y_d, z_d)
+        y_d = _cross(z_d, x_c)
+        y_d /= math.sqrt(float(y_d @ y_d))
+        x_d = _cross(y_d, z_d)
         rot_d = np.column_stack([x_d, y_d, z_d])
-        thrust = float(np.clip(force @ rot[:, 2], 0.0, self.max_thrust))
+        thrust = min(max(float(force @ rot[:, 2]), 0.0), self.max_thrust)
         err = rot_d.T @ rot - rot.T @ rot_d
         e_r = 0.5 * np.array([err[2, 1], err[0, 2], err[1, 0]])
         w = np.asarray(omega_body, float)
-        torque = self.inertia * (-self.akp * e_r - self.akd * w) + np.cross(w, self.inertia * w)
-        torque = np.clip(torque, -self.max_torque, self.max_torque)
-        return ControlOutput(thrust, torque, float(np.arccos(np.clip(z_d[2], -1, 1))))
+        torque = self.inertia * (-self.akp * e_r - self.akd * w) + _cross(w, self.inertia * w)
+        torque = np.minimum(np.maximum(torque, -self.max_torque), self.max_torque)
+        return ControlOutput(thrust, torque, math.acos(min(max(float(z_d[2]), -1.0), 1.0)))

@@ -36,9 +36,10 @@ Localisation noise
     ``rail_clutter`` of it: the tracker segments the UAV's silhouette against the
     background, and a bar across or right next to the silhouette breaks the segment (the
     planner's grid, inflated by the UAV radius, treats railings as near-solid for the
-    same reason). The std also grows with range, ``loc_noise_range``
-    per metre of tether paid out (a pixel error is a larger metric error far away, and
-    the tether-angle estimate degrades as the cable sags over a longer span); while
+    same reason). The std also grows with the span, ``loc_noise_range`` per metre of
+    tether paid out (the tether-angle estimate, position = exit angles x paid-out length,
+    turns an angle error into a metric error proportional to the length, and the cable
+    sags more over a longer span); while
     links touch obstacles the estimate carries a bias of RMS ``tether_bias`` per touching
     link, Gaussian and mostly horizontal, redrawn when the count changes (the
     tether-angle estimate assumes a straight tether; how wrong it is depends on how the
@@ -151,7 +152,7 @@ class Disturbances:
         self.turb_t = self._ou(self.turb_t, c.torque_ratio * sigma, c.turbulence_tau, dt)
         self.transient = self.transient * np.exp(-dt / c.transient_tau)
         self.sway = self._ou(self.sway, self.mg * c.tether_sway * tether_length, c.turbulence_tau, dt)
-        sig_loc = (c.loc_noise_base + c.loc_noise_vis * (1.0 - float(np.clip(visibility, 0, 1)))
+        sig_loc = (c.loc_noise_base + c.loc_noise_vis * (1.0 - min(max(float(visibility), 0.0), 1.0))
                    + c.loc_noise_range * tether_length)
         self.loc = self._ou(self.loc, sig_loc, c.loc_tau, dt)
         if n_contacts != self._bias_contacts:

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 import pybullet as p
 
@@ -34,6 +36,8 @@ _d += [np.array([sx, sy, sz]) / np.sqrt(3) for sx in (1, -1) for sy in (1, -1) f
 RAY_DIRECTIONS: np.ndarray = np.array(_d)
 """(14, 3) unit directions of the UAV's range rays: +-x, +-y, +-z, then the 8 diagonals."""
 RAY_RANGE = 2.0
+_CAMERA_OFFSETS = np.vstack([np.zeros(3), np.repeat(np.eye(3), 2, axis=0) * np.tile([1.0, -1.0], 3)[:, None]])
+"""(7, 3) camera ray targets on the UAV, in units of its radius: centre, then +-x, +-y, +-z."""
 _OPPOSITE_PAIRS = [(0, 1), (2, 3), (4, 5)] + [(6 + i, 13 - i) for i in range(4)]
 
 
@@ -177,14 +181,14 @@ class StairSim:
         r = self.cfg.uav.radius
         pos = st.pos
         cam = self.scene.camera
-        offs = np.array([[0, 0, 0], [r, 0, 0], [-r, 0, 0], [0, r, 0], [0, -r, 0], [0, 0, r], [0, 0, -r]], float)
-        hits = p.rayTestBatch([pos.tolist()] * len(RAY_DIRECTIONS), [(pos + RAY_RANGE * u).tolist() for u in RAY_DIRECTIONS],
+        offs = _CAMERA_OFFSETS * r
+        hits = p.rayTestBatch([pos.tolist()] * len(RAY_DIRECTIONS), (pos + RAY_RANGE * RAY_DIRECTIONS).tolist(),
                               collisionFilterMask=GROUP_ENV, physicsClientId=self.client)
         self.ranges = np.array([h[2] if h[0] >= 0 else 1.0 for h in hits]) * RAY_RANGE
         # Camera -> UAV: walls occlude, and so do railings grown by the tracker's clutter margin.
-        hits = p.rayTestBatch([cam.tolist()] * len(offs), [(pos + o).tolist() for o in offs],
+        hits = p.rayTestBatch([cam.tolist()] * len(offs), (pos + offs).tolist(),
                               collisionFilterMask=GROUP_ENV | GROUP_CLUTTER, physicsClientId=self.client)
-        visibility = float(np.mean([h[0] < 0 or h[2] >= 0.999 for h in hits]))
+        visibility = sum(h[0] < 0 or h[2] >= 0.999 for h in hits) / len(hits)
         gap = min(self.ranges[i] + self.ranges[j] for i, j in _OPPOSITE_PAIRS)
         clearance = self.scene.clearance(pos) - r
         return clearance, gap, visibility
@@ -213,7 +217,7 @@ class StairSim:
                 teth.snag(link)
         self.n_contacts = len(touching)
         to_anchor = self.scene.anchor - st.pos
-        to_anchor /= max(np.linalg.norm(to_anchor), 1e-9)
+        to_anchor /= max(math.sqrt(float(to_anchor @ to_anchor)), 1e-9)
         tl = teth.length if teth is not None else 0.0
         dist = self.dist.step(self.dt_ctrl, clearance, gap, vis, self.n_contacts, tl, to_anchor)
         self.est_pos = st.pos + dist.loc_error
@@ -227,6 +231,7 @@ class StairSim:
             p.stepSimulation(physicsClientId=c)
         self.physics_steps += self.n_sub
         self.time += self.dt_ctrl
-        track = float(np.linalg.norm(st.pos - np.asarray(ref_pos)))
+        dr = st.pos - ref_pos
+        track = math.sqrt(float(dr @ dr))
         snagged = bool(teth is not None and teth.snags)
         return self.detector.update(self.dt_ctrl, uav_kinds, st.tilt, track, snagged, bool(touching))

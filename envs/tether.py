@@ -23,6 +23,8 @@ from pybullet contact points (:meth:`Tether.contacts`), once per control step.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pybullet as p
 
@@ -143,12 +145,13 @@ class Tether:
         L = self.cfg.link_length
         near = self._end(self.links[0], -1.0)
         d = near - self.anchor
-        e_actual = float(np.linalg.norm(d))
+        e_actual = math.sqrt(float(d @ d))
         u = d / e_actual if e_actual > 1e-6 else np.array([0.0, 0.0, 1.0])
-        straight = float(np.linalg.norm(np.asarray(uav_pos) - self.anchor))
+        dv = np.asarray(uav_pos) - self.anchor
+        straight = math.sqrt(float(dv @ dv))
         want = self.target_length(straight) - len(self.links) * L
         rate = self.cfg.reel_rate * dt
-        self.e = float(np.clip(want, e_actual - rate, e_actual + rate))
+        self.e = min(max(float(want), e_actual - rate), e_actual + rate)
         # A new link is born when the spool wants more than a link out, or when a pull has
         # dragged the held end a quarter link beyond (the brake slips). Not merely at
         # e_actual > L: right after a reel-in the next link's near end sits about a link
@@ -159,7 +162,7 @@ class Tether:
         if self.e < 0 and len(self.links) > 1:
             self._reel_in_link()
             return
-        self.e = float(np.clip(self.e, 0.0, L))
+        self.e = min(max(self.e, 0.0), L)
         self.w = self.anchor + self.e * u
         p.changeConstraint(
             self.anchor_joint, jointChildPivot=self.w.tolist(), maxForce=self.cfg.spool_tension,
