@@ -25,6 +25,7 @@ import risk
 from envs import reference_paths
 from envs.scene import Scene
 from envs.trial import TrialRunner
+from training.metrics import wilson_interval
 
 FEATURES = {name: i for i, name in enumerate(risk.FEATURE_NAMES)}
 
@@ -175,17 +176,6 @@ def _fly(job):
     return _RUNNER.fly_path(path, seed).failure_reason
 
 
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of k successes in n trials."""
-    if n == 0:
-        return (0.0, 1.0)
-    ph = k / n
-    d = 1 + z * z / n
-    c = (ph + z * z / (2 * n)) / d
-    h = z * np.sqrt(ph * (1 - ph) / n + z * z / (4 * n * n)) / d
-    return (max(0.0, c - h), min(1.0, c + h))
-
-
 def main(trials: int = 200, workers: int = 2, viewpoint_trials: int | None = None) -> dict:
     r = TrialRunner()
     ctx = r.scene.feature_context
@@ -202,7 +192,7 @@ def main(trials: int = 200, workers: int = 2, viewpoint_trials: int | None = Non
         n = n_of[i]
         rs = reasons[first[i] : first[i] + n]
         k = sum(x is not None for x in rs)
-        lo, hi = wilson(k, n)
+        lo, hi = (float(v) for v in wilson_interval(k, n))
         f = risk.path_features(ctx, path)
         counts = {x: rs.count(x) for x in sorted(set(rs) - {None})}
         print(f"{fam:14s} {lab:20s} n={len(path):2d} trials={n} fail={k / n:.3f} [{lo:.3f}, {hi:.3f}] "

@@ -14,9 +14,8 @@ finished (within ``reach_tolerance`` and slower than ``settle_speed``) or a fail
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p

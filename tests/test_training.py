@@ -198,3 +198,23 @@ def test_quick_end_to_end(tmp_path):
         for m in per.values():
             assert m["trials"] == 3 and 0 <= m["success_rate"] <= 1
     assert (d / "paths.png").is_file() and (d / "failures.png").is_file()
+
+
+def test_train_rl_resumes_from_checkpoint(tmp_path):
+    """An interrupted RL run continues from its newest checkpoint instead of step 0."""
+    from training import train_rl
+
+    cfg = C.load(train_rl.RLConfig, None, {"total_timesteps": 64, "n_envs": 1, "n_steps": 32,
+                                           "batch_size": 16, "checkpoint_every": 32, "max_episode_steps": 8})
+    train_rl.main(cfg, out=tmp_path)
+    assert train_rl.latest_checkpoint(tmp_path / "checkpoints", "ppo")[1] == 64
+    other = C.load(train_rl.RLConfig, None, {**C.to_dict(cfg), "learning_rate": 1e-3})
+    with pytest.raises(C.ConfigError, match="learning_rate"):
+        train_rl.main(other, out=tmp_path, resume=True)  # another config: refuse to mix
+    longer = C.load(train_rl.RLConfig, None, {**C.to_dict(cfg), "total_timesteps": 96})
+    train_rl.main(longer, out=tmp_path, resume=True)
+    info = json.loads((tmp_path / "train.json").read_text())
+    assert info["resumed_from_steps"] == 64
+    from stable_baselines3 import PPO
+
+    assert PPO.load(tmp_path / "model.zip", device="cpu").num_timesteps == 96

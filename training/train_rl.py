@@ -130,12 +130,12 @@ def make_env(scene_path: str, goals: list, max_steps: int, rank: int, seed: int)
 class _Progress:
     """tqdm progress bar as an SB3 callback (SB3's own bar needs `rich`)."""
 
-    def __new__(cls, total: int):
+    def __new__(cls, total: int, initial: int = 0):
         from stable_baselines3.common.callbacks import BaseCallback
 
         class P(BaseCallback):
             def _on_training_start(self) -> None:
-                self.bar = tqdm(total=total, desc="env steps", unit="step")
+                self.bar = tqdm(total=total, initial=initial, desc="env steps", unit="step")
 
             def _on_step(self) -> bool:
                 self.bar.update(self.training_env.num_envs)
@@ -147,8 +147,25 @@ class _Progress:
         return P()
 
 
-def main(cfg: RLConfig, out: str | Path | None = None) -> Path:
-    """Train and save; returns the output folder (model.zip, config.yaml, train.json)."""
+def latest_checkpoint(folder: Path, algo: str) -> tuple[Path, int] | None:
+    """Newest ``<algo>_<steps>_steps.zip`` in ``folder`` and its step count (None if none)."""
+    best = None
+    for f in Path(folder).glob(f"{algo}_*_steps.zip"):
+        try:
+            steps = int(f.stem.split("_")[-2])
+        except ValueError:
+            continue
+        if best is None or steps > best[1]:
+            best = (f, steps)
+    return best
+
+
+def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False) -> Path:
+    """Train and save; returns the output folder (model.zip, config.yaml, train.json).
+
+    With ``resume``, training continues from the newest checkpoint in the folder (same
+    config), so an interrupted run loses at most ``checkpoint_every`` steps.
+    """
     from stable_baselines3 import DQN, PPO
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.utils import set_random_seed
@@ -158,6 +175,14 @@ def main(cfg: RLConfig, out: str | Path | None = None) -> Path:
 
     out_dir = Path(out) if out is not None else resolve(f"runs/{cfg.name}")
     out_dir.mkdir(parents=True, exist_ok=True)
+    ckpt = latest_checkpoint(out_dir / "checkpoints", cfg.algo) if resume else None
+    if ckpt is not None and (out_dir / "config.yaml").exists():
+        # Training for longer is a resume; anything else changed is another run.
+        before = yaml.safe_load((out_dir / "config.yaml").read_text()) or {}
+        now = C.to_dict(cfg)
+        changed = sorted(k for k in set(before) | set(now) if k != "total_timesteps" and before.get(k) != now.get(k))
+        if changed:
+            raise C.ConfigError(f"--resume: {out_dir / 'config.yaml'} differs in {changed}; use another --out")
     (out_dir / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
     scene_path = str(resolve(cfg.scene))
     scene = envs.Scene(envs.load_config(scene_path))
@@ -174,18 +199,22 @@ def main(cfg: RLConfig, out: str | Path | None = None) -> Path:
         tb = None
     common = dict(learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed, verbose=0,
                   tensorboard_log=tb, device="cpu")
-    if cfg.algo == "ppo":
+    done = 0
+    if ckpt is not None:
+        model = (PPO if cfg.algo == "ppo" else DQN).load(ckpt[0], env=venv, device="cpu")
+        done = model.num_timesteps
+    elif cfg.algo == "ppo":
         model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, **common)
     else:
         model = DQN("MlpPolicy", venv, batch_size=cfg.batch_size, learning_starts=min(1000, cfg.total_timesteps // 4),
                     **common)
-    callbacks = [_Progress(cfg.total_timesteps)]
+    callbacks = [_Progress(cfg.total_timesteps, done)]
     if cfg.checkpoint_every:
         callbacks.append(CheckpointCallback(max(1, cfg.checkpoint_every // cfg.n_envs), str(out_dir / "checkpoints"),
                                             name_prefix=cfg.algo))
     t0 = time.perf_counter()
     try:
-        model.learn(cfg.total_timesteps, callback=CallbackList(callbacks))
+        model.learn(max(0, cfg.total_timesteps - done), callback=CallbackList(callbacks), reset_num_timesteps=ckpt is None)
     finally:
         venv.close()
     seconds = time.perf_counter() - t0
@@ -193,28 +222,30 @@ def main(cfg: RLConfig, out: str | Path | None = None) -> Path:
     model.save(tmp)
     os.replace(tmp, out_dir / "model.zip")
     info = {"algo": cfg.algo, "total_timesteps": cfg.total_timesteps, "train_seconds": seconds,
+            "resumed_from_steps": done,
             "goals": [list(g) for g in goals]}
     (out_dir / "train.json").write_text(json.dumps(info, indent=2))
     return out_dir
 
 
-def parse(argv: list[str] | None = None) -> tuple[RLConfig, Path | None]:
+def parse(argv: list[str] | None = None) -> tuple[RLConfig, Path | None, bool]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=None, help="YAML (default configs/rl.yaml); an 'rl:' section is used if present")
     ap.add_argument("--algo", choices=ALGOS, default=None)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in the output folder")
     ap.add_argument("overrides", nargs="*", help="key=value overrides")
     a = ap.parse_args(argv)
     over = C.parse_overrides(a.overrides)
     if a.algo:
         over["algo"] = a.algo
     path = Path(a.config) if a.config else resolve("configs/rl.yaml")
-    return C.load_section(RLConfig, path, "rl", over), (Path(a.out) if a.out else None)
+    return C.load_section(RLConfig, path, "rl", over), (Path(a.out) if a.out else None), a.resume
 
 
 if __name__ == "__main__":
     try:
-        cfg, out = parse()
-        print(main(cfg, out))
+        cfg, out, resume = parse()
+        print(main(cfg, out, resume=resume))
     except ValueError as e:
         sys.exit(f"error: {e}")
