@@ -135,6 +135,11 @@ class TetheredStairEnv(gym.Env):
         self._index = 0
         self._done = True
 
+    @property
+    def goal(self) -> tuple[int, ...]:
+        """The goal cell of the current episode (set by ``reset``)."""
+        return self._goal
+
     # -- gymnasium API ----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)

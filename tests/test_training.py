@@ -218,3 +218,32 @@ def test_train_rl_resumes_from_checkpoint(tmp_path):
     from stable_baselines3 import PPO
 
     assert PPO.load(tmp_path / "model.zip", device="cpu").num_timesteps == 96
+
+
+def test_goal_shaping_changes_returns_by_a_constant():
+    """Potential-based shaping: shaped return = true return + gamma^T phi(s_T) - phi(s_0),
+    with phi(s_T) = 0 when the episode terminated (Ng et al. 1999)."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+    from training.train_rl import GoalShaping
+
+    coef, gamma = 0.1, 0.9
+    env = GoalShaping(gym.make("TetheredStair-v0", max_episode_steps=5), coef, gamma)
+    rng = np.random.default_rng(3)
+    for seed in (0, 1):
+        obs, info = env.reset(seed=seed)
+        goal = env.unwrapped.goal
+        phi0 = -coef * np.linalg.norm(np.subtract(info["cell"], goal))
+        shaped = true = 0.0
+        t, done = 0, False
+        while not done:
+            _, r, term, trunc, info = env.step(int(rng.integers(env.action_space.n)))
+            reached = term and info["failure_reason"] is None
+            shaped += gamma**t * r
+            true += gamma**t * float(reached)
+            t += 1
+            done = term or trunc
+        phi_t = 0.0 if term else -coef * np.linalg.norm(np.subtract(info["cell"], goal))
+        assert shaped == pytest.approx(true + gamma**t * phi_t - phi0, abs=1e-9)
+    env.close()

@@ -26,7 +26,7 @@ from tqdm import tqdm
 from training import config as C
 from training.collect_trials import resolve
 
-__all__ = ["RLConfig", "TaskWrapper", "make_env", "main"]
+__all__ = ["RLConfig", "TaskWrapper", "GoalShaping", "make_env", "main"]
 
 ALGOS = ("ppo", "dqn")
 
@@ -61,6 +61,9 @@ class RLConfig:
     """Minibatch size."""
     checkpoint_every: int = 5_000
     """Save a checkpoint every this many env steps (0 = none)."""
+    shaping: float = 0.05
+    """Potential-based reward shaping for training, per cell of distance to the goal
+    (:class:`GoalShaping`); 0 = the env's sparse reward only."""
 
     def validate(self) -> None:
         if self.algo not in ALGOS:
@@ -72,6 +75,8 @@ class RLConfig:
             raise C.ConfigError("batch_size must be > 1")
         if not self.tasks:
             raise C.ConfigError("tasks must name at least one goal")
+        if self.shaping < 0:
+            raise C.ConfigError(f"shaping must be >= 0, got {self.shaping}")
 
 
 class TaskWrapper(gym.Wrapper):
@@ -95,6 +100,37 @@ class TaskWrapper(gym.Wrapper):
         return self.env.reset(seed=seed, options=options)
 
 
+class GoalShaping(gym.Wrapper):
+    """Potential-based shaping (Ng, Harada and Russell 1999) of the sparse goal reward.
+
+    Adds ``gamma * phi(s') - phi(s)`` with ``phi(s) = -coef * |cell(s) - goal|`` (cells,
+    Euclidean) and ``phi = 0`` at termination (goal or failure). The shaped return of any
+    episode that ends is its true return minus ``phi(s_0)``, a constant of the task, so the
+    optimal policy, the one maximising the success probability, is unchanged; the shaping
+    only tells the agent sooner which way the goal lies. Evaluation uses the raw reward.
+    """
+
+    def __init__(self, env: gym.Env, coef: float, gamma: float):
+        super().__init__(env)
+        self.coef, self.gamma = float(coef), float(gamma)
+        self._phi = 0.0
+
+    def _potential(self, cell) -> float:
+        return -self.coef * float(np.linalg.norm(np.subtract(cell, self.env.unwrapped.goal)))
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._phi = self._potential(info["cell"])
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        phi = 0.0 if terminated else self._potential(info["cell"])
+        shaped = float(reward) + self.gamma * phi - self._phi
+        self._phi = phi
+        return obs, shaped, terminated, truncated, info
+
+
 def task_goals(scene, tasks: list[str], rng: np.random.Generator, n_random: int = 20) -> list[tuple[int, ...]]:
     """Goal cells of the task names (viewpoints by name; "random": free cells)."""
     goals = []
@@ -109,7 +145,8 @@ def task_goals(scene, tasks: list[str], rng: np.random.Generator, n_random: int 
     return goals
 
 
-def make_env(scene_path: str, goals: list, max_steps: int, rank: int, seed: int):
+def make_env(scene_path: str, goals: list, max_steps: int, rank: int, seed: int, shaping: float = 0.0,
+             gamma: float = 0.99):
     """Env factory for SB3 vec envs (picklable: module-level)."""
 
     def _init():
@@ -119,7 +156,10 @@ def make_env(scene_path: str, goals: list, max_steps: int, rank: int, seed: int)
 
         env = gym.make("TetheredStair-v0", config=scene_path, max_episode_steps=max_steps)
         env = TaskWrapper(env, goals)
+        # Monitor inside the shaping: episode returns in the logs are the true success rate.
         env = Monitor(env)
+        if shaping > 0:
+            env = GoalShaping(env, shaping, gamma)
         env.reset(seed=seed + rank)
         env.action_space.seed(seed + rank)
         return env
@@ -188,7 +228,8 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False) -> 
     scene = envs.Scene(envs.load_config(scene_path))
     goals = task_goals(scene, cfg.tasks, np.random.default_rng(cfg.seed))
     set_random_seed(cfg.seed)
-    fns = [make_env(scene_path, goals, cfg.max_episode_steps, i, cfg.seed) for i in range(cfg.n_envs)]
+    fns = [make_env(scene_path, goals, cfg.max_episode_steps, i, cfg.seed, cfg.shaping, cfg.gamma)
+           for i in range(cfg.n_envs)]
     venv = SubprocVecEnv(fns, start_method="spawn") if cfg.n_envs > 1 else DummyVecEnv(fns)
     venv.seed(cfg.seed)
     try:
