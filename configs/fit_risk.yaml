@@ -5,7 +5,7 @@ collect:
   scene: configs/staircase.yaml
   out: runs/trials/default
   train_paths: 160      # fitting paths, split by path into train / validation
-  train_trials: 12
+  train_trials: 10
   eval_paths: 30        # held-out paths for calibration (first two: the viewpoints)
   eval_trials: 200
   max_states: 20

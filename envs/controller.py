@@ -112,7 +112,7 @@ class CascadedPID:
         y_d = _cross(z_d, x_c)
         y_d /= math.sqrt(float(y_d @ y_d))
         x_d = _cross(y_d, z_d)
-        rot_d = np.column_stack([x_d, y_d, z_d])
+        rot_d = np.array([x_d, y_d, z_d]).T
         thrust = min(max(float(force @ rot[:, 2]), 0.0), self.max_thrust)
         err = rot_d.T @ rot - rot.T @ rot_d
         e_r = 0.5 * np.array([err[2, 1], err[0, 2], err[1, 0]])

@@ -10,6 +10,7 @@ centre of mass; pybullet clears external forces after each ``stepSimulation``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,7 +37,7 @@ class UAVState:
     @property
     def tilt(self) -> float:
         """Angle [rad] between the body z axis and the world z axis."""
-        return float(np.arccos(np.clip(self.rot[2, 2], -1.0, 1.0)))
+        return math.acos(min(max(float(self.rot[2, 2]), -1.0), 1.0))
 
 
 class Quadrotor:

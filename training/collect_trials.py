@@ -47,7 +47,7 @@ class CollectConfig:
     """Seeds the path plan and every trial's disturbances."""
     train_paths: int = 160
     """Paths used for fitting (split by path into train / validation)."""
-    train_trials: int = 12
+    train_trials: int = 10
     """Trials per training path."""
     eval_paths: int = 30
     """Held-out paths for calibration (ECE, Brier); the first two go to the viewpoints."""
