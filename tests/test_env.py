@@ -85,6 +85,21 @@ def test_special_points_are_free_and_grid_shape():
     assert set(s.viewpoint_cells) == {"red", "green"}
 
 
+def test_visibility_is_not_the_tether_contact_feature():
+    """The camera sits off the tether anchor, so a blocked line of sight and a wrapped tether
+    are different events: both "tether over an edge in full view" and "occluded with a
+    straight tether" occur among the free cells (with the camera at the anchor they coincide)."""
+    sc = Scene(load_config())
+    g, ctx = sc.grid, sc.feature_context
+    assert not np.allclose(sc.camera, sc.anchor)
+    free = np.argwhere(g.viable)
+    anchor = np.broadcast_to(np.asarray(g.world_to_cell(sc.anchor), float), free.shape)
+    wrapped = ~g.segments_free(free.astype(float), anchor)
+    vis = ctx.visibility[tuple(free.T)]
+    assert np.sum(wrapped & (vis == 1.0)) >= 50
+    assert np.sum(~wrapped & (vis < 1.0)) >= 1
+
+
 def test_bad_config_values_name_the_key(tmp_path):
     with pytest.raises(ConfigError, match="uav.mass"):
         load_config(**{"uav.mass": -1.0})
