@@ -2,7 +2,7 @@
 name: rl
 algo: ppo
 tasks: [green, red]
-total_timesteps: 60000
+total_timesteps: 40000
 n_envs: 2
 seed: 0
 max_episode_steps: 40

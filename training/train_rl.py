@@ -43,7 +43,7 @@ class RLConfig:
     """Simulator config."""
     tasks: list[str] = field(default_factory=lambda: ["green", "red"])
     """Goals drawn per episode: viewpoint names, or "random" for a random free cell."""
-    total_timesteps: int = 60_000
+    total_timesteps: int = 40_000
     """Environment steps (lattice moves) to train for."""
     n_envs: int = 2
     """Parallel environments (SubprocVecEnv when > 1)."""
