@@ -9,4 +9,4 @@ max_episode_steps: 40
 n_steps: 256
 batch_size: 128
 checkpoint_every: 5000
-shaping: 0.05        # potential-based, per cell of distance to the goal (optimal policy unchanged)
+shaping: 0.05        # potential-based, per cell of free-space distance to the goal (optimal policy unchanged)

@@ -227,6 +227,7 @@ def test_goal_shaping_changes_returns_by_a_constant():
 
     import envs  # noqa: F401
     from training.train_rl import GoalShaping
+    from training.train_rl import geodesic_distance as train_rl_geodesic
 
     coef, gamma = 0.1, 0.9
     env = GoalShaping(gym.make("TetheredStair-v0", max_episode_steps=5), coef, gamma)
@@ -234,7 +235,9 @@ def test_goal_shaping_changes_returns_by_a_constant():
     for seed in (0, 1):
         obs, info = env.reset(seed=seed)
         goal = env.unwrapped.goal
-        phi0 = -coef * np.linalg.norm(np.subtract(info["cell"], goal))
+        dist = train_rl_geodesic(env.unwrapped.grid, goal, 26)
+        pot = lambda c: -coef * dist[tuple(c)] if np.isfinite(dist[tuple(c)]) else None  # noqa: E731
+        phi0 = pot(info["cell"])
         shaped = true = 0.0
         t, done = 0, False
         while not done:
@@ -244,6 +247,26 @@ def test_goal_shaping_changes_returns_by_a_constant():
             true += gamma**t * float(reached)
             t += 1
             done = term or trunc
-        phi_t = 0.0 if term else -coef * np.linalg.norm(np.subtract(info["cell"], goal))
+        phi_t = 0.0 if term else pot(info["cell"])
+        assert phi0 is not None and phi_t is not None
         assert shaped == pytest.approx(true + gamma**t * phi_t - phi0, abs=1e-9)
     env.close()
+
+
+def test_geodesic_distance_goes_around_walls():
+    """The shaping's distance field: 0 at the goal, a move's length per step in the open, and
+    longer than the straight line where a wall is in the way; inf in a walled-off pocket."""
+    import risk
+    from training.train_rl import geodesic_distance
+
+    occ = np.zeros((7, 7, 1), bool)
+    occ[3, 0:6, 0] = True  # a wall with a gap at y = 6
+    occ[0:2, 5, 0] = True
+    occ[1, 6, 0] = True  # (0, 6) is walled in
+    grid = risk.OccupancyGrid(occ, resolution=1.0)
+    d = geodesic_distance(grid, (0, 0, 0), 26)
+    assert d[0, 0, 0] == 0 and d[1, 1, 0] == pytest.approx(np.sqrt(2)) and d[2, 0, 0] == 2
+    assert d[4, 0, 0] > 4 + 1  # the straight line would be 4 cells; the way round is longer
+    assert np.isinf(d[0, 6, 0]) and np.isinf(d[3, 0, 0])
+    with pytest.raises(ValueError, match="not a free cell"):
+        geodesic_distance(grid, (3, 0, 0), 26)

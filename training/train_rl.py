@@ -26,7 +26,7 @@ from tqdm import tqdm
 from training import config as C
 from training.collect_trials import resolve
 
-__all__ = ["RLConfig", "TaskWrapper", "GoalShaping", "make_env", "main"]
+__all__ = ["RLConfig", "TaskWrapper", "GoalShaping", "geodesic_distance", "make_env", "main"]
 
 ALGOS = ("ppo", "dqn")
 
@@ -100,23 +100,69 @@ class TaskWrapper(gym.Wrapper):
         return self.env.reset(seed=seed, options=options)
 
 
+def geodesic_distance(grid, goal, connectivity: int) -> np.ndarray:
+    """Shortest lattice distance [cells] from every cell to ``goal`` through viable cells
+    (moves of the given connectivity, each as long as it is); inf where unreachable."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    import risk
+
+    viable = grid.viable
+    index = -np.ones(viable.shape, dtype=np.int64)
+    cells = np.argwhere(viable)
+    index[tuple(cells.T)] = np.arange(len(cells))
+    rows, cols, w = [], [], []
+    for m in risk.neighbour_moves(grid.ndim, connectivity):
+        nb = cells + m
+        ok = np.all((nb >= 0) & (nb < viable.shape), axis=1)
+        j = np.full(len(cells), -1)
+        j[ok] = index[tuple(nb[ok].T)]
+        keep = j >= 0
+        rows.append(np.flatnonzero(keep))
+        cols.append(j[keep])
+        w.append(np.full(keep.sum(), float(np.linalg.norm(m))))
+    n = len(cells)
+    graph = coo_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
+    g = index[tuple(goal)]
+    if g < 0:
+        raise ValueError(f"goal {tuple(goal)} is not a free cell")
+    d = dijkstra(graph, indices=int(g))
+    out = np.full(viable.shape, np.inf)
+    out[tuple(cells.T)] = d
+    return out
+
+
 class GoalShaping(gym.Wrapper):
     """Potential-based shaping (Ng, Harada and Russell 1999) of the sparse goal reward.
 
-    Adds ``gamma * phi(s') - phi(s)`` with ``phi(s) = -coef * |cell(s) - goal|`` (cells,
-    Euclidean) and ``phi = 0`` at termination (goal or failure). The shaped return of any
-    episode that ends is its true return minus ``phi(s_0)``, a constant of the task, so the
-    optimal policy, the one maximising the success probability, is unchanged; the shaping
-    only tells the agent sooner which way the goal lies. Evaluation uses the raw reward.
+    Adds ``gamma * phi(s') - phi(s)`` with ``phi(s) = -coef * D(cell(s))``, ``D`` the
+    shortest lattice distance to the goal through free cells (:func:`geodesic_distance`;
+    around the railings, not through them) and ``phi = 0`` at termination (goal or
+    failure). The shaped return of any episode that ends is its true return minus
+    ``phi(s_0)``, a constant of the task, so the optimal policy, the one maximising the
+    success probability, is unchanged; the shaping only tells the agent sooner which way the
+    goal lies. Evaluation uses the raw reward.
     """
 
     def __init__(self, env: gym.Env, coef: float, gamma: float):
         super().__init__(env)
         self.coef, self.gamma = float(coef), float(gamma)
         self._phi = 0.0
+        self._fields: dict[tuple[int, ...], np.ndarray] = {}
 
     def _potential(self, cell) -> float:
-        return -self.coef * float(np.linalg.norm(np.subtract(cell, self.env.unwrapped.goal)))
+        u = self.env.unwrapped
+        goal = tuple(u.goal)
+        if goal not in self._fields:
+            d = geodesic_distance(u.grid, goal, u.cfg.grid.connectivity)
+            # Cells off the free lattice (in or past an obstacle) rank behind every free one.
+            d[~np.isfinite(d)] = np.nanmax(np.where(np.isfinite(d), d, np.nan)) + 1.0
+            self._fields[goal] = d
+        d = self._fields[goal]
+        c = tuple(int(v) for v in cell)
+        inside = all(0 <= v < n for v, n in zip(c, d.shape))
+        return -self.coef * float(d[c] if inside else d.max())
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
