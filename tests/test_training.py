@@ -220,6 +220,11 @@ def test_train_rl_resumes_from_checkpoint(tmp_path):
     assert PPO.load(tmp_path / "model.zip", device="cpu").num_timesteps == 96
 
 
+def _potential(dist: np.ndarray, cell, coef: float) -> float | None:
+    d = dist[tuple(cell)]
+    return -coef * d if np.isfinite(d) else None
+
+
 def test_goal_shaping_changes_returns_by_a_constant():
     """Potential-based shaping: shaped return = true return + gamma^T phi(s_T) - phi(s_0),
     with phi(s_T) = 0 when the episode terminated (Ng et al. 1999)."""
@@ -236,8 +241,7 @@ def test_goal_shaping_changes_returns_by_a_constant():
         obs, info = env.reset(seed=seed)
         goal = env.unwrapped.goal
         dist = train_rl_geodesic(env.unwrapped.grid, goal, 26)
-        pot = lambda c: -coef * dist[tuple(c)] if np.isfinite(dist[tuple(c)]) else None  # noqa: E731
-        phi0 = pot(info["cell"])
+        phi0 = _potential(dist, info["cell"], coef)
         shaped = true = 0.0
         t, done = 0, False
         while not done:
@@ -247,7 +251,7 @@ def test_goal_shaping_changes_returns_by_a_constant():
             true += gamma**t * float(reached)
             t += 1
             done = term or trunc
-        phi_t = 0.0 if term else pot(info["cell"])
+        phi_t = 0.0 if term else _potential(dist, info["cell"], coef)
         assert phi0 is not None and phi_t is not None
         assert shaped == pytest.approx(true + gamma**t * phi_t - phi0, abs=1e-9)
     env.close()
