@@ -24,6 +24,7 @@ import yaml
 
 __all__ = [
     "ConfigError",
+    "coerce",
     "GridConfig",
     "BoxSpec",
     "FlightSpec",
@@ -347,12 +348,20 @@ def _to_plain(obj: Any) -> Any:
     return obj
 
 
-def _coerce(tp: Any, value: Any, key: str) -> Any:
+def coerce(tp: Any, value: Any, key: str, build=None) -> Any:
+    """Check ``value`` (parsed YAML) against the type hint ``tp`` and convert it.
+
+    Handles bool, int (integral numbers), float (finite), str, fixed and variadic tuples,
+    lists, dicts (typed or bare), unions (the first arm that fits) and nested dataclasses,
+    which ``build(cls, value, key)`` makes (default: from the class defaults). Raises
+    :class:`ConfigError` naming ``key``. Shared by every typed config loader of the project.
+    """
+    build = build or _build
     origin = typing.get_origin(tp)
     if tp is Any:
         return value
     if dataclasses.is_dataclass(tp):
-        return _build(tp, value, key)
+        return build(tp, value, key)
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{key} must be true or false, got {value!r}")
@@ -369,22 +378,33 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
         if not isinstance(value, str):
             raise ConfigError(f"{key} must be a string, got {value!r}")
         return value
-    if origin is tuple:
+    if origin in (tuple, list):
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{key} must be a list, got {value!r}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(args[0], v, f"{key}[{i}]") for i, v in enumerate(value))
+        if origin is list or (len(args) == 2 and args[1] is Ellipsis):
+            inner = args[0] if args else Any
+            items = [coerce(inner, v, f"{key}[{i}]", build) for i, v in enumerate(value)]
+            return items if origin is list else tuple(items)
         if len(value) != len(args):
             raise ConfigError(f"{key} must have {len(args)} elements, got {len(value)}")
-        return tuple(_coerce(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
-    if origin is dict:
-        _, vt = typing.get_args(tp)
+        return tuple(coerce(a, v, f"{key}[{i}]", build) for i, (a, v) in enumerate(zip(args, value)))
+    if origin is dict or tp is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{key} must be a mapping, got {value!r}")
-        return {str(k): _coerce(vt, v, f"{key}.{k}") for k, v in value.items()}
+        vt = typing.get_args(tp)[1] if typing.get_args(tp) else Any
+        return {str(k): coerce(vt, v, f"{key}.{k}", build) for k, v in value.items()}
     if origin in (typing.Union, types.UnionType):
-        return value
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        last: ConfigError | None = None
+        for arm in (a for a in args if a is not type(None)):
+            try:
+                return coerce(arm, value, key, build)
+            except ConfigError as e:
+                last = e
+        raise last or ConfigError(f"{key}: bad value {value!r}")
     return value
 
 
@@ -402,7 +422,7 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
     kwargs = {}
     for f in dataclasses.fields(cls):
         if f.name in data:
-            kwargs[f.name] = _coerce(hints[f.name], data[f.name], f"{prefix}.{f.name}" if prefix else f.name)
+            kwargs[f.name] = coerce(hints[f.name], data[f.name], f"{prefix}.{f.name}" if prefix else f.name)
     return cls(**kwargs)
 
 

@@ -35,7 +35,8 @@ _d += [np.array([sx, sy, sz]) / np.sqrt(3) for sx in (1, -1) for sy in (1, -1) f
 RAY_DIRECTIONS: np.ndarray = np.array(_d)
 """(14, 3) unit directions of the UAV's range rays: +-x, +-y, +-z, then the 8 diagonals."""
 RAY_RANGE = 2.0
-_CAMERA_OFFSETS = np.vstack([np.zeros(3), np.repeat(np.eye(3), 2, axis=0) * np.tile([1.0, -1.0], 3)[:, None]])
+_RAY_VECTORS = RAY_RANGE * RAY_DIRECTIONS
+_CAMERA_OFFSETS = np.array([[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 """(7, 3) camera ray targets on the UAV, in units of its radius: centre, then +-x, +-y, +-z."""
 _OPPOSITE_PAIRS = [(0, 1), (2, 3), (4, 5)] + [(6 + i, 13 - i) for i in range(4)]
 
@@ -71,6 +72,7 @@ class StairSim:
         if self.n_sub * cfg.sim.control_hz != cfg.sim.physics_hz:
             raise ValueError("sim.control_hz must divide sim.physics_hz")
         self.dt_ctrl = 1.0 / cfg.sim.control_hz
+        self._camera_targets = _CAMERA_OFFSETS * cfg.uav.radius
         self.physics_steps = 0
         self.time = 0.0
         self.uav: Quadrotor | None = None
@@ -180,8 +182,8 @@ class StairSim:
         r = self.cfg.uav.radius
         pos = st.pos
         cam = self.scene.camera
-        offs = _CAMERA_OFFSETS * r
-        hits = p.rayTestBatch([pos.tolist()] * len(RAY_DIRECTIONS), (pos + RAY_RANGE * RAY_DIRECTIONS).tolist(),
+        offs = self._camera_targets
+        hits = p.rayTestBatch([pos.tolist()] * len(RAY_DIRECTIONS), (pos + _RAY_VECTORS).tolist(),
                               collisionFilterMask=GROUP_ENV, physicsClientId=self.client)
         self.ranges = np.array([h[2] if h[0] >= 0 else 1.0 for h in hits]) * RAY_RANGE
         # Camera -> UAV: walls occlude, and so do railings grown by the tracker's clutter margin.

@@ -41,20 +41,21 @@ def test_ece_and_brier_hand_cases():
         ece([], [])
 
 
-def test_config_errors_name_the_key(tmp_path):
+@pytest.mark.parametrize("text, key", [
+    ("collect: {eval_trials: -3}", "collect.eval_trials"),
+    ("model: {lr: fast}", "model.lr"),
+    ("modle: {}", "modle"),
+    ("causes: {oscillation: [wind]}", "causes.oscillation"),
+    ("causes: {stuck: distance}", "causes.stuck must be a list"),
+])
+def test_config_errors_name_the_key(tmp_path, text, key):
     f = tmp_path / "c.yaml"
-    f.write_text("collect: {eval_trials: -3}\n")
-    with pytest.raises(C.ConfigError, match="collect.eval_trials"):
+    f.write_text(text + "\n")
+    with pytest.raises(C.ConfigError, match=key):
         C.load(FitConfig, f)
-    f.write_text("model: {lr: fast}\n")
-    with pytest.raises(C.ConfigError, match="model.lr"):
-        C.load(FitConfig, f)
-    f.write_text("modle: {}\n")
-    with pytest.raises(C.ConfigError, match="modle"):
-        C.load(FitConfig, f)
-    f.write_text("causes: {oscillation: [wind]}\n")
-    with pytest.raises(C.ConfigError, match="causes.oscillation"):
-        C.load(FitConfig, f)
+
+
+def test_overrides_apply_over_a_sectioned_file():
     cfg, _ = parse(["--config", str(ROOT / "configs" / "quick.yaml"), "collect.eval_trials=7"])
     assert cfg.collect.eval_trials == 7 and cfg.name == "quick"
 

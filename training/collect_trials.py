@@ -285,11 +285,11 @@ def main(argv: list[str] | None = None) -> Path:
     if a.workers is not None:
         over["workers"] = a.workers
     data_path = a.config
-    if data_path:
+    if data_path and Path(data_path).is_file():  # a missing file: C.load says so
         import yaml
 
         raw = yaml.safe_load(Path(data_path).read_text()) or {}
-        if "collect" in raw:
+        if isinstance(raw, dict) and "collect" in raw:
             over = C._deep_update(dict(raw["collect"]), over)
             data_path = None
     cfg = C.load(CollectConfig, data_path, over)

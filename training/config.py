@@ -1,7 +1,9 @@
 """Typed run configs: a dataclass holds the defaults, YAML files only override them.
 
 ``load(cls, path, overrides)`` builds a (nested) dataclass from the defaults, the YAML file
-and ``key=value`` overrides, checking every key and type; errors name the dotted key.
+and ``key=value`` overrides, checking every key and type (with the simulator config's
+:func:`envs.config.coerce`, so both kinds of config accept and reject the same values);
+errors name the dotted key. :class:`ConfigError` is the simulator's, re-exported.
 """
 
 from __future__ import annotations
@@ -15,14 +17,12 @@ from typing import Any
 
 import yaml
 
+from envs.config import ConfigError, coerce
+
 __all__ = ["ConfigError", "load", "load_section", "to_dict", "config_hash", "parse_overrides", "SECTIONS"]
 
 SECTIONS = ("fit", "rl", "evaluate")
 """Sections of a shared config file (e.g. configs/quick.yaml), one per script."""
-
-
-class ConfigError(ValueError):
-    """A bad configuration value; the message names the key."""
 
 
 def to_dict(cfg: Any) -> dict:
@@ -36,48 +36,11 @@ def config_hash(cfg: Any) -> str:
     return hashlib.sha256(json.dumps(to_dict(cfg), sort_keys=True).encode()).hexdigest()[:12]
 
 
-def _coerce(tp: Any, value: Any, key: str) -> Any:
-    origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
-        if not isinstance(value, dict):
-            raise ConfigError(f"{key}: expected a mapping, got {value!r}")
-        return _merge(tp(), value, key + ".")
-    if origin is typing.Union or str(origin) == "<class 'types.UnionType'>":
-        args = typing.get_args(tp)
-        if value is None and type(None) in args:
-            return None
-        last = None
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _coerce(a, value, key)
-            except ConfigError as e:
-                last = e
-        raise last or ConfigError(f"{key}: bad value {value!r}")
-    if origin in (list, tuple):
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{key}: expected a list, got {value!r}")
-        (inner, *_rest) = typing.get_args(tp) or (Any,)
-        items = [_coerce(inner, v, f"{key}[{i}]") for i, v in enumerate(value)]
-        return tuple(items) if origin is tuple else items
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key}: expected true/false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: expected an integer, got {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key}: expected a number, got {value!r}")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a string, got {value!r}")
-        return value
-    return value
+def _build(tp: type, value: Any, key: str) -> Any:
+    """A nested dataclass of a run config: its defaults merged with ``value``."""
+    if not isinstance(value, dict):
+        raise ConfigError(f"{key}: expected a mapping, got {value!r}")
+    return _merge(tp(), value, key + ".")
 
 
 def _merge(base: Any, data: dict, prefix: str = "") -> Any:
@@ -91,7 +54,7 @@ def _merge(base: Any, data: dict, prefix: str = "") -> Any:
         if dataclasses.is_dataclass(tp) and isinstance(v, dict):
             changes[k] = _merge(getattr(base, k), v, f"{prefix}{k}.")
         else:
-            changes[k] = _coerce(tp, v, prefix + k)
+            changes[k] = coerce(tp, v, prefix + k, _build)
     out = dataclasses.replace(base, **changes)
     check = getattr(out, "validate", None)
     if check is not None:

@@ -79,7 +79,7 @@ class FitConfig:
     """Trial collection (training.collect_trials.CollectConfig)."""
     model: ModelConfig = field(default_factory=ModelConfig)
     """Model settings."""
-    causes: dict = field(default_factory=lambda: {k: list(v) for k, v in DEFAULT_CAUSES.items()})
+    causes: dict[str, list[str]] = field(default_factory=lambda: {k: list(v) for k, v in DEFAULT_CAUSES.items()})
     """Failure reason -> elements it points to (others: any element)."""
 
     def validate(self) -> None:
