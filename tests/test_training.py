@@ -226,9 +226,10 @@ def _potential(dist: np.ndarray, cell, coef: float) -> float | None:
     return -coef * d if np.isfinite(d) else None
 
 
-def test_goal_shaping_changes_returns_by_a_constant():
-    """Potential-based shaping: shaped return = true return + gamma^T phi(s_T) - phi(s_0),
-    with phi(s_T) = 0 when the episode terminated (Ng et al. 1999)."""
+def test_goal_shaping_telescopes_to_progress():
+    """Progress shaping: shaped return = true return + gamma^T phi(s_T) - phi(s_0) with
+    phi = -coef * D and phi(s_T) kept when a flight fails (0 only at the goal), so
+    failing closer to the goal scores higher; set_coef(0) gives back the env's reward."""
     import gymnasium as gym
 
     import envs  # noqa: F401
@@ -238,7 +239,8 @@ def test_goal_shaping_changes_returns_by_a_constant():
     coef, gamma = 0.1, 0.9
     env = GoalShaping(gym.make("TetheredStair-v0", max_episode_steps=5), coef, gamma)
     rng = np.random.default_rng(3)
-    for seed in (0, 1):
+    finals = []
+    for seed in (0, 1, 2):
         obs, info = env.reset(seed=seed)
         goal = env.unwrapped.goal
         dist = train_rl_geodesic(env.unwrapped.grid, goal, 26)
@@ -252,10 +254,29 @@ def test_goal_shaping_changes_returns_by_a_constant():
             true += gamma**t * float(reached)
             t += 1
             done = term or trunc
-        phi_t = 0.0 if term else _potential(dist, info["cell"], coef)
-        assert phi0 is not None and phi_t is not None
+        phi_t = -coef * env.distance(info["cell"])
+        finals.append(phi_t)
+        assert phi0 is not None
         assert shaped == pytest.approx(true + gamma**t * phi_t - phi0, abs=1e-9)
+    assert any(f != 0 for f in finals)  # at least one episode ended off the goal, phi kept
+    env.set_coef(0.0)
+    env.reset(seed=5)
+    _, r, *_ = env.step(0)
+    assert r in (0.0, 1.0)
+    with pytest.raises(ValueError, match="shaping coefficient"):
+        env.set_coef(-1.0)
     env.close()
+
+
+def test_shaping_anneals_to_zero():
+    from training.train_rl import RLConfig, shaping_coef
+
+    cfg = RLConfig(total_timesteps=1000, shaping=0.05, shaping_until=0.5)
+    assert shaping_coef(cfg, 0) == pytest.approx(0.05)
+    assert shaping_coef(cfg, 250) == pytest.approx(0.025)
+    assert shaping_coef(cfg, 500) == 0.0 and shaping_coef(cfg, 900) == 0.0
+    with pytest.raises(C.ConfigError, match="shaping_until"):
+        C.load(RLConfig, None, {"shaping_until": 0})
 
 
 def test_geodesic_distance_goes_around_walls():

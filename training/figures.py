@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 
 import risk  # noqa: E402
 
-__all__ = ["reliability", "curves", "viewpoints"]
+__all__ = ["reliability", "curves", "viewpoints", "eval_paths", "eval_failures", "learning_curve"]
 
 
 def _save(fig, path: Path) -> None:
@@ -157,4 +157,24 @@ def eval_failures(path: Path, scene, results: dict) -> None:
             ax.scatter(*w.T, s=10 + 200 * counts / counts.max(), alpha=0.6, label=f"{m} ({len(cells)} failures)")
         ax.set_title(f"failure locations, {task} viewpoint")
         ax.legend(fontsize=7, loc="upper left")
+    _save(fig, path)
+
+
+def learning_curve(path: Path, points: list[tuple[int, float]], cfg) -> None:
+    """RL training: true success rate of recent training episodes against env steps, with
+    the shaping weight's schedule on a second axis."""
+    steps = np.array([p[0] for p in points], float)
+    rate = np.array([p[1] for p in points], float)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(steps, rate, color="tab:blue", label="success rate (last 100 episodes)")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax2 = ax.twinx()
+    grid = np.linspace(0, cfg.total_timesteps, 200)
+    end = cfg.shaping_until * cfg.total_timesteps
+    ax2.plot(grid, cfg.shaping * np.clip(1 - grid / end, 0, None), color="tab:grey", ls="--", label="shaping weight")
+    ax2.set_ylabel("shaping weight [per cell]")
+    fig.legend(loc="upper left", fontsize=8)
+    ax.set_title(f"{cfg.algo.upper()} on TetheredStair-v0, tasks {', '.join(cfg.tasks)}")
     _save(fig, path)

@@ -32,11 +32,16 @@ __all__ = ["ModelConfig", "FitConfig", "main", "DEFAULT_CAUSES"]
 
 # Which elements a failure reason points to (the cause-specific likelihood term). A reason
 # not listed here (e.g. "stuck") is treated as "any element" (the paper's generic term).
+# A tether-contact failure (a snag that holds, or unbroken contact that spoils the
+# tether-angle localisation: envs/failure.py) is put on the contact element alone: the
+# length's own physics (sway, spool pull, range noise) acts through oscillation. With the
+# length in this set too, the length head took the contacts' share (the contact head fitted
+# r = 0 at every count) and over-predicted clean long paths through the open middle.
 DEFAULT_CAUSES: dict[str, list[str]] = {
     "collision_wall": ["distance", "visibility"],
     "collision_railing": ["distance", "visibility"],
     "oscillation": ["action_length", "turn", "tether_length"],
-    "tether_contact": ["tether_contacts", "tether_length"],
+    "tether_contact": ["tether_contacts"],
 }
 
 

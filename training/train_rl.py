@@ -5,7 +5,10 @@ Trains a model-free agent on ``TetheredStair-v0`` for the same tasks as the plan
 0 otherwise, so the agent maximises the success probability the planner's 1 - risk(P)
 estimates: the comparison is fair. Vectorised envs (SubprocVecEnv), seeded; checkpoints
 and the final model go to ``runs/<name>/`` (or ``--out DIR``) with the resolved config,
-TensorBoard logs when tensorboard is installed, and a progress bar.
+TensorBoard logs when tensorboard is installed, a progress bar, and the learning curve
+(true success rate of the training episodes) in ``train.json``, ``learning_curve.json`` and
+``learning_curve.png``.
+Training uses progress shaping annealed to zero (:class:`GoalShaping`).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from tqdm import tqdm
 from training import config as C
 from training.collect_trials import resolve
 
-__all__ = ["RLConfig", "TaskWrapper", "GoalShaping", "geodesic_distance", "make_env", "main"]
+__all__ = ["RLConfig", "TaskWrapper", "GoalShaping", "geodesic_distance", "shaping_coef", "make_env", "main"]
 
 ALGOS = ("ppo", "dqn")
 
@@ -43,7 +46,7 @@ class RLConfig:
     """Simulator config."""
     tasks: list[str] = field(default_factory=lambda: ["green", "red"])
     """Goals drawn per episode: viewpoint names, or "random" for a random free cell."""
-    total_timesteps: int = 40_000
+    total_timesteps: int = 100_000
     """Environment steps (lattice moves) to train for."""
     n_envs: int = 2
     """Parallel environments (SubprocVecEnv when > 1)."""
@@ -62,8 +65,13 @@ class RLConfig:
     checkpoint_every: int = 5_000
     """Save a checkpoint every this many env steps (0 = none)."""
     shaping: float = 0.05
-    """Potential-based reward shaping for training, per cell of distance to the goal
-    (:class:`GoalShaping`); 0 = the env's sparse reward only."""
+    """Progress shaping for training, reward per cell of free-space distance gained towards
+    the goal (:class:`GoalShaping`); 0 = the env's sparse reward only."""
+    shaping_until: float = 0.75
+    """Share of ``total_timesteps`` over which the shaping decays linearly to 0; the rest
+    of the run trains on the env's own reward (the success probability)."""
+    ent_coef: float = 0.01
+    """PPO entropy bonus (keeps exploring the 26 moves); unused by DQN."""
 
     def validate(self) -> None:
         if self.algo not in ALGOS:
@@ -77,6 +85,10 @@ class RLConfig:
             raise C.ConfigError("tasks must name at least one goal")
         if self.shaping < 0:
             raise C.ConfigError(f"shaping must be >= 0, got {self.shaping}")
+        if not 0 < self.shaping_until <= 1:
+            raise C.ConfigError(f"shaping_until must be in (0, 1], got {self.shaping_until}")
+        if self.ent_coef < 0:
+            raise C.ConfigError(f"ent_coef must be >= 0, got {self.ent_coef}")
 
 
 class TaskWrapper(gym.Wrapper):
@@ -134,46 +146,61 @@ def geodesic_distance(grid, goal, connectivity: int) -> np.ndarray:
 
 
 class GoalShaping(gym.Wrapper):
-    """Potential-based shaping (Ng, Harada and Russell 1999) of the sparse goal reward.
+    """Progress shaping of the sparse goal reward, annealed to nothing during training.
 
     Adds ``gamma * phi(s') - phi(s)`` with ``phi(s) = -coef * D(cell(s))``, ``D`` the
     shortest lattice distance to the goal through free cells (:func:`geodesic_distance`;
-    around the railings, not through them) and ``phi = 0`` at termination (goal or
-    failure). The shaped return of any episode that ends is its true return minus
-    ``phi(s_0)``, a constant of the task, so the optimal policy, the one maximising the
-    success probability, is unchanged; the shaping only tells the agent sooner which way the
-    goal lies. Evaluation uses the raw reward.
+    around the railings, not through them). ``phi`` is 0 at the goal (D = 0) and is *not*
+    zeroed when a flight fails, so the shaped return of an episode is its true return plus
+    ``gamma^T phi(s_T) - phi(s_0)``: a flight that failed closer to the goal scores higher.
+
+    Why not the policy-invariant form (Ng et al. 1999, ``phi = 0`` at every termination):
+    there, every episode that misses the goal has the same shaped return, ``-phi(s_0)``,
+    so until the agent finds the goal by chance it gets no signal at all (the value
+    function absorbs the potential, advantages vanish). That is what the 40k-step agent
+    of the first evaluation showed. Progress shaping does bias the optimum towards
+    progress over safety, so ``coef`` is annealed to 0 by the trainer
+    (:attr:`RLConfig.shaping_until`; :meth:`set_coef`) and the end of training, and all
+    evaluation, use the env's own reward: 1 at the goal.
     """
 
     def __init__(self, env: gym.Env, coef: float, gamma: float):
         super().__init__(env)
         self.coef, self.gamma = float(coef), float(gamma)
-        self._phi = 0.0
+        self._dist = 0.0
         self._fields: dict[tuple[int, ...], np.ndarray] = {}
 
-    def _potential(self, cell) -> float:
+    def set_coef(self, coef: float) -> None:
+        """Change the shaping weight (takes effect from the next step)."""
+        if coef < 0:
+            raise ValueError(f"shaping coefficient must be >= 0, got {coef}")
+        self.coef = float(coef)
+
+    def distance(self, cell) -> float:
+        """Free-space lattice distance [cells] from ``cell`` to the episode's goal; cells off
+        the free lattice (in or past an obstacle) rank behind every free one."""
         u = self.env.unwrapped
         goal = tuple(u.goal)
         if goal not in self._fields:
             d = geodesic_distance(u.grid, goal, u.cfg.grid.connectivity)
-            # Cells off the free lattice (in or past an obstacle) rank behind every free one.
             d[~np.isfinite(d)] = np.nanmax(np.where(np.isfinite(d), d, np.nan)) + 1.0
             self._fields[goal] = d
         d = self._fields[goal]
         c = tuple(int(v) for v in cell)
         inside = all(0 <= v < n for v, n in zip(c, d.shape))
-        return -self.coef * float(d[c] if inside else d.max())
+        return float(d[c] if inside else d.max())
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        self._phi = self._potential(info["cell"])
+        self._dist = self.distance(info["cell"])
         return obs, info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        phi = 0.0 if terminated else self._potential(info["cell"])
-        shaped = float(reward) + self.gamma * phi - self._phi
-        self._phi = phi
+        dist = self.distance(info["cell"])
+        # gamma * phi(s') - phi(s) with phi = -coef * D
+        shaped = float(reward) + self.coef * (self._dist - self.gamma * dist)
+        self._dist = dist
         return obs, shaped, terminated, truncated, info
 
 
@@ -231,6 +258,52 @@ class _Progress:
                 self.bar.close()
 
         return P()
+
+
+def shaping_coef(cfg: RLConfig, steps: int) -> float:
+    """Shaping weight after ``steps`` env steps: ``cfg.shaping`` decaying linearly to 0 at
+    ``cfg.shaping_until * cfg.total_timesteps`` (a pure function of the step count, so a
+    resumed run continues the same schedule)."""
+    end = cfg.shaping_until * cfg.total_timesteps
+    return float(cfg.shaping * max(0.0, 1.0 - steps / end))
+
+
+class _Anneal:
+    """SB3 callback: sets every env's shaping weight at the start of each rollout."""
+
+    def __new__(cls, cfg: RLConfig):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class A(BaseCallback):
+            def _on_rollout_start(self) -> None:
+                self.training_env.env_method("set_coef", shaping_coef(cfg, self.num_timesteps))
+
+            def _on_step(self) -> bool:
+                return True
+
+        return A()
+
+
+class _Curve:
+    """SB3 callback: after each rollout, the env steps so far and the true success rate of
+    the last (up to 100) finished training episodes (Monitor sits inside the shaping)."""
+
+    def __new__(cls, points: list, path: Path):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class L(BaseCallback):
+            def _on_rollout_end(self) -> None:
+                buf = self.model.ep_info_buffer
+                if buf:
+                    points.append((int(self.num_timesteps), float(np.mean([e["r"] for e in buf]))))
+                    tmp = path.with_suffix(".tmp")  # written as it grows: an interrupt keeps it
+                    tmp.write_text(json.dumps(points))
+                    os.replace(tmp, path)
+
+            def _on_step(self) -> bool:
+                return True
+
+        return L()
 
 
 def latest_checkpoint(folder: Path, algo: str) -> tuple[Path, int] | None:
@@ -291,11 +364,17 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False) -> 
         model = (PPO if cfg.algo == "ppo" else DQN).load(ckpt[0], env=venv, device="cpu")
         done = model.num_timesteps
     elif cfg.algo == "ppo":
-        model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, **common)
+        model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, ent_coef=cfg.ent_coef, **common)
     else:
         model = DQN("MlpPolicy", venv, batch_size=cfg.batch_size, learning_starts=min(1000, cfg.total_timesteps // 4),
                     **common)
-    callbacks = [_Progress(cfg.total_timesteps, done)]
+    curve: list[tuple[int, float]] = []
+    curve_file = out_dir / "learning_curve.json"
+    if ckpt is not None and curve_file.is_file():  # a resumed run keeps the curve of its earlier part
+        curve += [(int(a), float(b)) for a, b in json.loads(curve_file.read_text()) if a <= done]
+    callbacks = [_Progress(cfg.total_timesteps, done), _Curve(curve, curve_file)]
+    if cfg.shaping > 0:
+        callbacks.append(_Anneal(cfg))
     if cfg.checkpoint_every:
         callbacks.append(CheckpointCallback(max(1, cfg.checkpoint_every // cfg.n_envs), str(out_dir / "checkpoints"),
                                             name_prefix=cfg.algo))
@@ -310,8 +389,12 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False) -> 
     os.replace(tmp, out_dir / "model.zip")
     info = {"algo": cfg.algo, "total_timesteps": cfg.total_timesteps, "train_seconds": seconds,
             "resumed_from_steps": done,
-            "goals": [list(g) for g in goals]}
+            "goals": [list(g) for g in goals], "learning_curve": curve}
     (out_dir / "train.json").write_text(json.dumps(info, indent=2))
+    if curve:
+        from training import figures
+
+        figures.learning_curve(out_dir / "learning_curve.png", curve, cfg)
     return out_dir
 
 
