@@ -268,6 +268,34 @@ def test_goal_shaping_telescopes_to_progress():
     env.close()
 
 
+def test_episode_progress_towards_the_goal():
+    """Greedy moves down the free-space distance: progress = 1 - D(closest)/D(start) > 0,
+    reported in Monitor's end-of-episode record (what the learning curve plots)."""
+    import gymnasium as gym
+    from stable_baselines3.common.monitor import Monitor
+
+    import envs  # noqa: F401
+    from training.train_rl import GoalShaping
+
+    env = GoalShaping(Monitor(gym.make("TetheredStair-v0", max_episode_steps=2)), 0.0, 0.99)
+    _, info = env.reset(seed=0)
+    assert env.progress == 0.0
+    d0 = env.distance(info["cell"])
+    u = env.unwrapped
+    for _ in range(2):
+        cell = np.asarray(info["cell"])
+        a = int(np.argmin([env.distance(cell + m) for m in u.moves]))
+        _, r, term, trunc, info = env.step(a)
+        assert r in (0.0, 1.0)  # coef 0: the env's own reward
+        if term or trunc:
+            break
+    ep = info["episode"]
+    assert 0.0 <= ep["progress"] <= 1.0 and ep["progress"] == env.progress
+    if info["failure_reason"] is None:
+        assert ep["progress"] == pytest.approx(1 - env.distance(info["cell"]) / d0) and ep["progress"] > 0
+    env.close()
+
+
 def test_shaping_anneals_to_zero():
     from training.train_rl import RLConfig, shaping_coef
 

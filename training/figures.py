@@ -160,21 +160,25 @@ def eval_failures(path: Path, scene, results: dict) -> None:
     _save(fig, path)
 
 
-def learning_curve(path: Path, points: list[tuple[int, float]], cfg) -> None:
-    """RL training: true success rate of recent training episodes against env steps, with
-    the shaping weight's schedule on a second axis."""
-    steps = np.array([p[0] for p in points], float)
-    rate = np.array([p[1] for p in points], float)
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(steps, rate, color="tab:blue", label="success rate (last 100 episodes)")
+def learning_curve(path: Path, points: list[tuple], cfg) -> None:
+    """RL training: true success rate and mean progress towards the goal (share of the
+    start distance covered) of recent training episodes against env steps, and the shaping
+    weight's schedule on a second axis."""
+    pts = np.array([list(p) + [np.nan] * (3 - len(p)) for p in points], float)
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    ax.plot(pts[:, 0], pts[:, 1], color="tab:blue", label="success rate")
+    ax.plot(pts[:, 0], pts[:, 2], color="tab:orange", label="progress to goal")
     ax.set_xlabel("env steps")
-    ax.set_ylabel("success rate")
+    ax.set_ylabel("last 100 training episodes")
     ax.set_ylim(-0.02, 1.02)
     ax2 = ax.twinx()
     grid = np.linspace(0, cfg.total_timesteps, 200)
     end = cfg.shaping_until * cfg.total_timesteps
     ax2.plot(grid, cfg.shaping * np.clip(1 - grid / end, 0, None), color="tab:grey", ls="--", label="shaping weight")
     ax2.set_ylabel("shaping weight [per cell]")
-    fig.legend(loc="upper left", fontsize=8)
-    ax.set_title(f"{cfg.algo.upper()} on TetheredStair-v0, tasks {', '.join(cfg.tasks)}")
+    ax2.set_ylim(bottom=0)
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, loc="upper right", fontsize=8)
+    ax.set_title(f"{cfg.algo.upper()} on TetheredStair-v0, tasks {', '.join(cfg.tasks)}", fontsize=10)
     _save(fig, path)

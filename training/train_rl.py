@@ -168,6 +168,7 @@ class GoalShaping(gym.Wrapper):
         super().__init__(env)
         self.coef, self.gamma = float(coef), float(gamma)
         self._dist = 0.0
+        self._start = self._closest = np.inf  # progress 0 until the first reset
         self._fields: dict[tuple[int, ...], np.ndarray] = {}
 
     def set_coef(self, coef: float) -> None:
@@ -193,6 +194,7 @@ class GoalShaping(gym.Wrapper):
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self._dist = self.distance(info["cell"])
+        self._start, self._closest = self._dist, self._dist
         return obs, info
 
     def step(self, action):
@@ -201,7 +203,17 @@ class GoalShaping(gym.Wrapper):
         # gamma * phi(s') - phi(s) with phi = -coef * D
         shaped = float(reward) + self.coef * (self._dist - self.gamma * dist)
         self._dist = dist
+        if info.get("failure_reason") is None:  # a state that was finished
+            self._closest = min(self._closest, dist)
+        if "episode" in info:  # Monitor's end-of-episode record: add how far the agent got
+            info["episode"]["progress"] = self.progress
         return obs, shaped, terminated, truncated, info
+
+    @property
+    def progress(self) -> float:
+        """Share of the start's distance to the goal covered by the closest finished state
+        of the episode so far: 0 = never got closer, 1 = reached the goal."""
+        return 1.0 if self._start <= 0 else max(0.0, 1.0 - self._closest / self._start)
 
 
 def task_goals(scene, tasks: list[str], rng: np.random.Generator, n_random: int = 20) -> list[tuple[int, ...]]:
@@ -230,9 +242,9 @@ def make_env(scene_path: str, goals: list, max_steps: int, rank: int, seed: int,
         env = gym.make("TetheredStair-v0", config=scene_path, max_episode_steps=max_steps)
         env = TaskWrapper(env, goals)
         # Monitor inside the shaping: episode returns in the logs are the true success rate.
-        env = Monitor(env)
-        if shaping > 0:
-            env = GoalShaping(env, shaping, gamma)
+        # The shaping wrapper is always on (coef 0 = the env's reward) as it also reports
+        # the episode's progress towards the goal.
+        env = GoalShaping(Monitor(env), shaping, gamma)
         env.reset(seed=seed + rank)
         env.action_space.seed(seed + rank)
         return env
@@ -285,8 +297,9 @@ class _Anneal:
 
 
 class _Curve:
-    """SB3 callback: after each rollout, the env steps so far and the true success rate of
-    the last (up to 100) finished training episodes (Monitor sits inside the shaping)."""
+    """SB3 callback: after each rollout, the env steps so far, the true success rate and the
+    mean progress towards the goal (:attr:`GoalShaping.progress`) of the last (up to 100)
+    finished training episodes (Monitor sits inside the shaping)."""
 
     def __new__(cls, points: list, path: Path):
         from stable_baselines3.common.callbacks import BaseCallback
@@ -295,7 +308,8 @@ class _Curve:
             def _on_rollout_end(self) -> None:
                 buf = self.model.ep_info_buffer
                 if buf:
-                    points.append((int(self.num_timesteps), float(np.mean([e["r"] for e in buf]))))
+                    points.append((int(self.num_timesteps), float(np.mean([e["r"] for e in buf])),
+                                   float(np.mean([e.get("progress", np.nan) for e in buf]))))
                     tmp = path.with_suffix(".tmp")  # written as it grows: an interrupt keeps it
                     tmp.write_text(json.dumps(points))
                     os.replace(tmp, path)
@@ -368,10 +382,10 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False) -> 
     else:
         model = DQN("MlpPolicy", venv, batch_size=cfg.batch_size, learning_starts=min(1000, cfg.total_timesteps // 4),
                     **common)
-    curve: list[tuple[int, float]] = []
+    curve: list[tuple] = []  # (env steps, success rate, progress)
     curve_file = out_dir / "learning_curve.json"
     if ckpt is not None and curve_file.is_file():  # a resumed run keeps the curve of its earlier part
-        curve += [(int(a), float(b)) for a, b in json.loads(curve_file.read_text()) if a <= done]
+        curve += [tuple(p) for p in json.loads(curve_file.read_text()) if p[0] <= done]
     callbacks = [_Progress(cfg.total_timesteps, done), _Curve(curve, curve_file)]
     if cfg.shaping > 0:
         callbacks.append(_Anneal(cfg))
