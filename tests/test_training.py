@@ -31,6 +31,16 @@ def test_wilson_against_known_values():
         wilson_interval(3, 2)
 
 
+def test_ci_gap_signs():
+    from training.metrics import ci_gap
+
+    assert ci_gap(0.5, (0.4, 0.6)) == 0.0
+    assert ci_gap(0.65, (0.4, 0.6)) == pytest.approx(0.05)
+    assert ci_gap(0.3, (0.4, 0.6)) == pytest.approx(-0.1)
+    with pytest.raises(ValueError, match="low <= high"):
+        ci_gap(0.5, (0.6, 0.4))
+
+
 def test_ece_and_brier_hand_cases():
     pred = np.array([0.05, 0.05, 0.95, 0.95])
     y = np.array([0, 1, 1, 1])
@@ -160,7 +170,10 @@ def test_results_table_and_readme_block(tmp_path):
         "rl": d | {"predicted_risk": None, "train_seconds": 12.0, "inference_seconds_per_episode": 0.002},
     }}}
     table = markdown(results)
-    assert "| green | risk_aware_learned | 0.700 [0.397, 0.892] | 0.310 |" in table
+    assert "| green | risk_aware_learned | 0.700 [0.397, 0.892] | 0.310 (in CI) |" in table
+    assert "1 of 1 planned paths" in table
+    over = {"tasks": {"red": {"additive": d | {"predicted_risk": 0.65, "plan_seconds": 0.1}}}}
+    assert "0.650 (over by 0.047)" in markdown(over) and "0 of 1 planned paths" in markdown(over)
     assert "oscillation 2, stuck 1" in table and "n/a (closed loop)" in table
     readme = tmp_path / "README.md"
     readme.write_text(f"intro\n{README_START}\nold\n{README_END}\ntail\n")

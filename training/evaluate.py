@@ -34,12 +34,14 @@ import yaml
 import risk
 from training import config as C
 from training.collect_trials import fly_paths, resolve, trial_seed
-from training.metrics import wilson_interval
+from training.metrics import ci_gap, wilson_interval
 
 __all__ = ["EvalConfig", "main", "METHODS"]
 
 METHODS = ("risk_aware_learned", "risk_aware_default", "additive", "shortest", "rl")
 README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
+CALIBRATION_TOLERANCE = 0.03
+"""How far outside the Wilson CI a predicted path risk may lie and still count as calibrated."""
 
 
 @dataclass
@@ -206,8 +208,10 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
                         for r in recs]
                 feats = risk.path_features(scene.feature_context, path)
                 table = model.risk(feats)
-                d = _summary(outs) | {
+                d = _summary(outs)
+                d |= {
                     "predicted_risk": risk.path_risk(table),
+                    "calibration_gap": ci_gap(risk.path_risk(table), d["failure_ci"]),
                     "plan_seconds": secs,
                     "path": path.tolist(),
                     "state_risk": risk.state_risk(table).tolist(),
@@ -233,10 +237,17 @@ def markdown(results: dict) -> str:
         "| task | method | success rate [95% CI] | predicted risk (learned r_k) | observed failure [95% CI] | main failure reasons | compute |",
         "|---|---|---|---|---|---|---|",
     ]
+    planned: list[bool] = []
     for task, per in results["tasks"].items():
         for m, d in per.items():
             reasons = ", ".join(f"{k} {v}" for k, v in sorted(d["failure_reasons"].items(), key=lambda kv: -kv[1])[:3])
-            pred = "n/a (closed loop)" if d["predicted_risk"] is None else f"{d['predicted_risk']:.3f}"
+            if d["predicted_risk"] is None:
+                pred = "n/a (closed loop)"
+            else:
+                gap = ci_gap(d["predicted_risk"], d["failure_ci"])
+                verdict = "in CI" if gap == 0 else f"{'over' if gap > 0 else 'under'} by {abs(gap):.3f}"
+                pred = f"{d['predicted_risk']:.3f} ({verdict})"
+                planned.append(abs(gap) <= CALIBRATION_TOLERANCE)
             if "plan_seconds" in d:
                 cost = f"plan {d['plan_seconds'] * 1e3:.0f} ms"
             else:
@@ -248,6 +259,9 @@ def markdown(results: dict) -> str:
             )
     n = next(iter(next(iter(results["tasks"].values())).values()))["trials"]
     lines.append(f"\n{n} trials per task and method.")
+    if planned:
+        lines.append(f"Predicted risk inside the observed failure rate's 95% CI, or within {CALIBRATION_TOLERANCE}"
+                     f" of it: {sum(planned)} of {len(planned)} planned paths.")
     return "\n".join(lines) + "\n"
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import norm
 
-__all__ = ["wilson_interval", "brier", "ece", "per_path"]
+__all__ = ["wilson_interval", "brier", "ece", "per_path", "ci_gap"]
 
 
 def wilson_interval(failures, n, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
@@ -61,3 +61,12 @@ def per_path(path_id, pred, outcome) -> dict[int, dict]:
         out[int(q)] = {"trials": n, "failures": k, "observed": k / n, "predicted": float(p[m].mean()),
                        "ci_low": float(lo), "ci_high": float(hi)}
     return out
+
+
+def ci_gap(pred: float, ci: tuple[float, float]) -> float:
+    """How far ``pred`` lies outside the interval ``ci = (low, high)``: 0 inside, positive
+    above (over-prediction), negative below (under-prediction)."""
+    lo, hi = float(ci[0]), float(ci[1])
+    if not lo <= hi:
+        raise ValueError(f"ci must be (low, high) with low <= high, got {ci}")
+    return float(pred - hi) if pred > hi else float(pred - lo) if pred < lo else 0.0
