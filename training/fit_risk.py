@@ -28,7 +28,7 @@ from training.collect_trials import CollectConfig, collect, resolve
 from training.metrics import brier, ece, per_path
 from training.shards import Trials, load_trials
 
-__all__ = ["ModelConfig", "FitConfig", "main", "DEFAULT_CAUSES"]
+__all__ = ["ModelConfig", "FitConfig", "main", "DEFAULT_CAUSES", "load_plans", "split_trials"]
 
 # Which elements a failure reason points to (the cause-specific likelihood term). A reason
 # not listed here (e.g. "stuck") is treated as "any element" (the paper's generic term).
@@ -104,6 +104,29 @@ def _batch(trials: Trials, causes: dict) -> TrialBatch:
     return TrialBatch.from_trials(feats, fails, cs)
 
 
+def load_plans(trial_dir: Path) -> dict[int, dict]:
+    """The path plan of a trial folder (``plan.json``), by path id."""
+    return {p["path_id"]: p for p in json.loads((Path(trial_dir) / "plan.json").read_text())["paths"]}
+
+
+def split_trials(trials: Trials, plans: dict[int, dict], seed: int, val_fraction: float):
+    """Boolean trial masks (train, validation, held-out eval): the plan's eval paths are
+    held out; the training paths are split by path (never by trial) into fitting and
+    early-stopping paths, the validation share drawn with ``seed``."""
+    split = np.array([plans[int(p)]["split"] for p in trials.path_id])
+    rng = np.random.default_rng(seed)
+    train_ids = np.array(sorted({int(p) for p, s in zip(trials.path_id, split) if s == "train"}))
+    if len(train_ids) < 2:
+        raise ValueError("need at least two training paths (collect.train_paths) to split train/validation")
+    n_val = max(1, int(round(val_fraction * len(train_ids))))
+    val_ids = set(rng.choice(train_ids, n_val, replace=False).tolist())
+    is_val = np.array([int(p) in val_ids for p in trials.path_id]) & (split == "train")
+    is_eval = split == "eval"
+    if not is_eval.any():
+        raise ValueError("no held-out paths: set collect.eval_paths >= 1")
+    return (split == "train") & ~is_val, is_val, is_eval
+
+
 def _default_curve_risk(batch: TrialBatch) -> np.ndarray:
     f = batch.features.numpy().astype(float)
     r = np.stack([risk.DEFAULT_CURVES[n](f[..., k]) for k, n in enumerate(risk.FEATURE_NAMES)], -1)
@@ -127,20 +150,11 @@ def main(cfg: FitConfig, out: str | Path | None = None, progress: bool = True) -
     trial_dir = collect(cfg.collect, resume=True, progress=progress)
     t_collect = time.perf_counter() - t0
     trials, metas = load_trials(trial_dir)
-    plans = {p["path_id"]: p for p in json.loads((trial_dir / "plan.json").read_text())["paths"]}
-    split = np.array([plans[int(p)]["split"] for p in trials.path_id])
+    plans = load_plans(trial_dir)
 
-    rng = np.random.default_rng(cfg.seed)
-    train_ids = np.array(sorted({int(p) for p, s in zip(trials.path_id, split) if s == "train"}))
-    if len(train_ids) < 2:
-        raise ValueError("need at least two training paths (collect.train_paths) to split train/validation")
-    n_val = max(1, int(round(cfg.model.val_fraction * len(train_ids))))
-    val_ids = set(rng.choice(train_ids, n_val, replace=False).tolist())
-    is_val = np.array([int(p) in val_ids for p in trials.path_id]) & (split == "train")
-    is_train = (split == "train") & ~is_val
-    is_eval = split == "eval"
-    if not is_eval.any():
-        raise ValueError("no held-out paths: set collect.eval_paths >= 1")
+    is_train, is_val, is_eval = split_trials(trials, plans, cfg.seed, cfg.model.val_fraction)
+    train_ids = np.unique(trials.path_id[is_train | is_val])
+    n_val = len(np.unique(trials.path_id[is_val]))
 
     train_b, val_b, eval_b = (_batch(trials.select(m), cfg.causes) for m in (is_train, is_val, is_eval))
     torch.set_num_threads(max(1, os.cpu_count() or 1))
