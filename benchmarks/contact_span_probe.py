@@ -25,8 +25,8 @@ import torch
 
 import envs
 import risk
-from risk.learned import TrialBatch, fit_learned_risk
-from training.fit_risk import DEFAULT_CAUSES, load_plans, split_trials
+from risk.learned import fit_learned_risk
+from training.fit_risk import DEFAULT_CAUSES, load_plans, split_trials, trial_batch
 from training.metrics import brier, ci_gap, ece
 from training.shards import load_trials
 
@@ -44,16 +44,6 @@ def with_span(features: np.ndarray, resolution: float) -> np.ndarray:
         if f[i, k_con] > 0:
             span[i] = step[i] + (span[i - 1] if i > 0 else 0.0)
     return np.column_stack([f, span])
-
-
-def batch(trials, names: tuple[str, ...], causes: dict, resolution: float | None) -> TrialBatch:
-    col = {n: i for i, n in enumerate(names)}
-    feats = [trials.trial_features(t) for t in range(len(trials))]
-    if resolution is not None:
-        feats = [with_span(f, resolution) for f in feats]
-    cs = [[col[e] for e in causes[r]] if r in causes else None for r in trials.reason]
-    fails = [None if f < 0 else int(f) for f in trials.fail]
-    return TrialBatch.from_trials(feats, fails, cs, n_features=len(names))
 
 
 def main() -> None:
@@ -82,7 +72,8 @@ def main() -> None:
     for seed in a.seeds:
         masks = split_trials(trials, plans, 0, 0.2)  # the split of fit_risk's default run
         for name, (names, causes, r) in models.items():
-            tb, vb, eb = (batch(trials.select(m), names, causes, r) for m in masks)
+            span = None if r is None else (lambda f, r=r: with_span(f, r))
+            tb, vb, eb = (trial_batch(trials.select(m), causes, names, span) for m in masks)
             fit = fit_learned_risk(tb, vb, feature_names=names, seed=seed, max_epochs=300, patience=25)
             with torch.no_grad():
                 pred = fit.model.path_risk(eb).numpy()

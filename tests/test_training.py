@@ -304,8 +304,8 @@ def test_episode_progress_towards_the_goal():
             break
     ep = info["episode"]
     assert 0.0 <= ep["progress"] <= 1.0 and ep["progress"] == env.progress
-    if info["failure_reason"] is None:
-        assert ep["progress"] == pytest.approx(1 - env.distance(info["cell"]) / d0) and ep["progress"] > 0
+    assert info["failure_reason"] is None  # seed 0 flies both moves (deterministic)
+    assert ep["progress"] == pytest.approx(1 - env.distance(info["cell"]) / d0) and ep["progress"] > 0
     env.close()
 
 

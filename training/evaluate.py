@@ -208,10 +208,11 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
                         for r in recs]
                 feats = risk.path_features(scene.feature_context, path)
                 table = model.risk(feats)
+                predicted = risk.path_risk(table)
                 d = _summary(outs)
                 d |= {
-                    "predicted_risk": risk.path_risk(table),
-                    "calibration_gap": ci_gap(risk.path_risk(table), d["failure_ci"]),
+                    "predicted_risk": predicted,
+                    "calibration_gap": ci_gap(predicted, d["failure_ci"]),
                     "plan_seconds": secs,
                     "path": path.tolist(),
                     "state_risk": risk.state_risk(table).tolist(),

@@ -164,7 +164,7 @@ def learning_curve(path: Path, points: list[tuple], cfg) -> None:
     """RL training: true success rate and mean progress towards the goal (share of the
     start distance covered) of recent training episodes against env steps, and the shaping
     weight's schedule on a second axis."""
-    pts = np.array([list(p) + [np.nan] * (3 - len(p)) for p in points], float)
+    pts = np.array(points, float)  # (steps, success rate, progress)
     fig, ax = plt.subplots(figsize=(6.5, 3.8))
     ax.plot(pts[:, 0], pts[:, 1], color="tab:blue", label="success rate")
     ax.plot(pts[:, 0], pts[:, 2], color="tab:orange", label="progress to goal")

@@ -28,7 +28,7 @@ from training.collect_trials import CollectConfig, collect, resolve
 from training.metrics import brier, ece, per_path
 from training.shards import Trials, load_trials
 
-__all__ = ["ModelConfig", "FitConfig", "main", "DEFAULT_CAUSES", "load_plans", "split_trials"]
+__all__ = ["ModelConfig", "FitConfig", "main", "DEFAULT_CAUSES", "load_plans", "split_trials", "trial_batch"]
 
 # Which elements a failure reason points to (the cause-specific likelihood term). A reason
 # not listed here (e.g. "stuck") is treated as "any element" (the paper's generic term).
@@ -96,12 +96,19 @@ class FitConfig:
                 raise C.ConfigError(f"causes.{reason}: unknown or empty elements {bad}; known: {risk.FEATURE_NAMES}")
 
 
-def _batch(trials: Trials, causes: dict) -> TrialBatch:
-    col = {n: i for i, n in enumerate(risk.FEATURE_NAMES)}
+def trial_batch(trials: Trials, causes: dict, names: tuple[str, ...] = tuple(risk.FEATURE_NAMES),
+                transform=None) -> TrialBatch:
+    """Trials as a padded :class:`TrialBatch` for the likelihood, with each failure's cause
+    set (``causes``: reason -> element names among ``names``). ``transform`` maps a trial's
+    (n, 6) feature rows to the (n, len(names)) rows of another element set (e.g. with an
+    extra traverse feature); None keeps the paper's six."""
+    col = {n: i for i, n in enumerate(names)}
     feats = [trials.trial_features(t) for t in range(len(trials))]
+    if transform is not None:
+        feats = [transform(f) for f in feats]
     fails = [None if f < 0 else int(f) for f in trials.fail]
     cs = [[col[e] for e in causes[r]] if r in causes else None for r in trials.reason]
-    return TrialBatch.from_trials(feats, fails, cs)
+    return TrialBatch.from_trials(feats, fails, cs, n_features=len(names))
 
 
 def load_plans(trial_dir: Path) -> dict[int, dict]:
@@ -156,7 +163,7 @@ def main(cfg: FitConfig, out: str | Path | None = None, progress: bool = True) -
     train_ids = np.unique(trials.path_id[is_train | is_val])
     n_val = len(np.unique(trials.path_id[is_val]))
 
-    train_b, val_b, eval_b = (_batch(trials.select(m), cfg.causes) for m in (is_train, is_val, is_eval))
+    train_b, val_b, eval_b = (trial_batch(trials.select(m), cfg.causes) for m in (is_train, is_val, is_eval))
     torch.set_num_threads(max(1, os.cpu_count() or 1))
     t1 = time.perf_counter()
     model_cfg = {

@@ -6,8 +6,8 @@ Trains a model-free agent on ``TetheredStair-v0`` for the same tasks as the plan
 estimates: the comparison is fair. Vectorised envs (SubprocVecEnv), seeded; checkpoints
 and the final model go to ``runs/<name>/`` (or ``--out DIR``) with the resolved config,
 TensorBoard logs when tensorboard is installed, a progress bar, and the learning curve
-(true success rate of the training episodes) in ``train.json``, ``learning_curve.json`` and
-``learning_curve.png``.
+(true success rate and progress towards the goal of the training episodes) in
+``learning_curve.json`` and ``learning_curve.png``.
 Training uses progress shaping annealed to zero (:class:`GoalShaping`).
 """
 
@@ -274,8 +274,9 @@ class _Progress:
 
 def shaping_coef(cfg: RLConfig, steps: int) -> float:
     """Shaping weight after ``steps`` env steps: ``cfg.shaping`` decaying linearly to 0 at
-    ``cfg.shaping_until * cfg.total_timesteps`` (a pure function of the step count, so a
-    resumed run continues the same schedule)."""
+    ``cfg.shaping_until * cfg.total_timesteps``. A function of the step count and the
+    config only, so a resumed run of the same config continues the same schedule (a run
+    resumed with a larger ``total_timesteps`` stretches it)."""
     end = cfg.shaping_until * cfg.total_timesteps
     return float(cfg.shaping * max(0.0, 1.0 - steps / end))
 
@@ -309,7 +310,7 @@ class _Curve:
                 buf = self.model.ep_info_buffer
                 if buf:
                     points.append((int(self.num_timesteps), float(np.mean([e["r"] for e in buf])),
-                                   float(np.mean([e.get("progress", np.nan) for e in buf]))))
+                                   float(np.mean([e["progress"] for e in buf]))))
                     tmp = path.with_suffix(".tmp")  # written as it grows: an interrupt keeps it
                     tmp.write_text(json.dumps(points))
                     os.replace(tmp, path)
@@ -403,7 +404,7 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False) -> 
     os.replace(tmp, out_dir / "model.zip")
     info = {"algo": cfg.algo, "total_timesteps": cfg.total_timesteps, "train_seconds": seconds,
             "resumed_from_steps": done,
-            "goals": [list(g) for g in goals], "learning_curve": curve}
+            "goals": [list(g) for g in goals]}
     (out_dir / "train.json").write_text(json.dumps(info, indent=2))
     if curve:
         from training import figures
