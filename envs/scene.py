@@ -153,18 +153,16 @@ class Scene:
         return tuple(idx)
 
     # -- tessellation ------------------------------------------------------------------------
-    @cached_property
-    def grid(self) -> risk.OccupancyGrid:
-        """risk.OccupancyGrid: cells whose cube overlaps a box inflated by the UAV radius."""
+    def _tessellate(self, radius: float) -> risk.OccupancyGrid:
+        """Cells whose cube overlaps a box grown by ``radius`` [m] (exact sphere-swept test)."""
         g = self.cfg.grid
         res = g.resolution
         origin = np.asarray(g.origin, float)
         shape = tuple(int(round(s / res)) for s in g.size)
         occ = np.zeros(shape, dtype=bool)
-        r = self.cfg.uav.radius
+        r = float(radius)
         eps = 1e-9
         for b in self.boxes:
-            # Exact sphere-swept box vs cube test on a per-cell basis within the bounding range.
             lo_idx = np.maximum(np.floor((b.lo - r - origin) / res).astype(int), 0)
             hi_idx = np.minimum(np.ceil((b.hi + r - origin) / res).astype(int), shape)
             if np.any(hi_idx <= lo_idx):
@@ -174,17 +172,30 @@ class Scene:
             # Per-axis gap between cell [cl, cl+res] and box [lo, hi] (0 if they overlap).
             gaps = [np.maximum(0.0, np.maximum(b.lo[k] - (cl[k] + res), cl[k] - b.hi[k])) for k in range(3)]
             d2 = gaps[0][:, None, None] ** 2 + gaps[1][None, :, None] ** 2 + gaps[2][None, None, :] ** 2
-            sub = d2 < (r - eps) ** 2
+            sub = d2 < (r - eps) ** 2 if r > eps else d2 <= 0.0
             occ[lo_idx[0] : hi_idx[0], lo_idx[1] : hi_idx[1], lo_idx[2] : hi_idx[2]] |= sub
         return risk.OccupancyGrid(occ, resolution=res, origin=tuple(origin))
 
     @cached_property
+    def grid(self) -> risk.OccupancyGrid:
+        """risk.OccupancyGrid: the UAV's configuration space, cells whose cube overlaps a box
+        grown by the UAV radius."""
+        return self._tessellate(self.cfg.uav.radius)
+
+    @cached_property
+    def tether_grid(self) -> risk.OccupancyGrid:
+        """risk.OccupancyGrid: what the taut tether wraps around, cells whose cube overlaps a
+        box grown by the tether's link radius (same lattice as :attr:`grid`)."""
+        return self._tessellate(self.cfg.tether.link_radius)
+
+    @cached_property
     def feature_context(self) -> risk.FeatureContext:
-        """risk.FeatureContext with the camera and tether anchor of this scene."""
+        """risk.FeatureContext with the camera, tether anchor and tether obstacles of this scene."""
         return risk.FeatureContext(
             self.grid,
             camera=tuple(self.grid.world_to_cell(self.camera)),
             anchor=tuple(self.grid.world_to_cell(self.anchor)),
+            tether_grid=self.tether_grid,
         )
 
     @cached_property

@@ -106,7 +106,7 @@ def exact_search(prob: Problem, start, goal, *, max_labels: int) -> Plan:
     try:
         status, lab, parent, cell, cost, expansions, labels, sids = exact_tether_dijkstra(
             prob.free_pad, prob.offsets, loc, act,
-            np.array(prob.grid._occ3, dtype=np.bool_, order="C"), search.cells, float(tether.step_size),
+            np.array(tether.grid._occ3, dtype=np.bool_, order="C"), search.cells, float(tether.step_size),
             prob.flat(start), prob.flat(goal), row, la, pr, nc, int(max_labels), np.where(np.isfinite(h), h, 0.0),
         )
     finally:

@@ -22,6 +22,12 @@ tether_length      m         traverse   taut tether length anchor -> contacts ->
                                         (:mod:`risk.tether`).
 tether_contacts    count     traverse   number of contact points of the taut tether at s_i.
 =================  ========  =========  =====================================================
+
+The locale features and the planners' viability use ``FeatureContext.grid``, the
+configuration space of the UAV (obstacles grown by its radius). The taut tether wraps
+around ``FeatureContext.tether_grid`` instead: the obstacles grown by the cable's own
+radius, since a thin cable touches an edge where the UAV's grown obstacle would have it
+bend a UAV radius too early. Both grids share one lattice (shape, resolution, origin).
 """
 
 from __future__ import annotations
@@ -131,20 +137,29 @@ class FeatureContext:
     Parameters
     ----------
     grid : OccupancyGrid
+        Occupancy of the UAV's configuration space (obstacles grown by the UAV radius).
     camera : sequence of float, optional
         Localising camera position in cell coordinates; default: the tether anchor.
     anchor : sequence of float, optional
         Tether anchor in cell coordinates; default: the centre of the first free cell.
+    tether_grid : OccupancyGrid, optional
+        Obstacles the taut tether wraps around (grown by the cable radius only), on the
+        lattice of ``grid``; every free cell of ``grid`` must be free in it. Default:
+        ``grid`` itself (the tether treated like the UAV).
     """
 
     grid: OccupancyGrid
     camera: tuple[float, ...] | None = None
     anchor: tuple[float, ...] | None = None
+    tether_grid: OccupancyGrid | None = None
     _tether: TautTether | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.grid, OccupancyGrid):
             raise ValueError("FeatureContext.grid must be a risk.OccupancyGrid")
+        if self.tether_grid is None:
+            self.tether_grid = self.grid
+        self._check_tether_grid()
         if self.anchor is None:
             free = np.argwhere(self.grid.viable)
             if len(free) == 0:
@@ -154,6 +169,22 @@ class FeatureContext:
         if self.camera is None:
             self.camera = self.anchor
         self.camera = tuple(float(v) for v in self.camera)
+
+    def _check_tether_grid(self) -> None:
+        t, g = self.tether_grid, self.grid
+        if not isinstance(t, OccupancyGrid):
+            raise ValueError("FeatureContext.tether_grid must be a risk.OccupancyGrid")
+        if t.shape != g.shape or t.resolution != g.resolution or t.origin != g.origin:
+            raise ValueError(
+                f"tether_grid (shape {t.shape}, resolution {t.resolution}, origin {t.origin}) is not on the "
+                f"lattice of grid (shape {g.shape}, resolution {g.resolution}, origin {g.origin})"
+            )
+        bad = np.argwhere(t.occupied & ~g.occupied)
+        if len(bad):
+            raise ValueError(
+                f"tether_grid occupies {len(bad)} cells that grid leaves free (first {tuple(bad[0].tolist())}): "
+                "the tether's obstacles must lie inside the UAV's"
+            )
 
     @cached_property
     def distance(self) -> np.ndarray:
@@ -167,9 +198,9 @@ class FeatureContext:
 
     @property
     def tether(self) -> TautTether:
-        """The shared (memoising) taut-tether model of this scene."""
+        """The shared (memoising) taut-tether model of this scene, on ``tether_grid``."""
         if self._tether is None:
-            self._tether = TautTether(self.grid, self.anchor)
+            self._tether = TautTether(self.tether_grid, self.anchor)
         return self._tether
 
 

@@ -40,14 +40,18 @@ def quiet_runner():
 
 
 # -- scene and grid ---------------------------------------------------------------------------
-def test_grid_agrees_with_pybullet_scene():
+@pytest.mark.parametrize("which", ["grid", "tether_grid"])
+def test_grid_agrees_with_pybullet_scene(which):
+    """Both tessellations are exact: the UAV's grid (boxes grown by the UAV radius) and the
+    tether's (grown by the cable radius)."""
     cfg = load_config()
     scene = Scene(cfg)
-    g = scene.grid
+    g = getattr(scene, which)
+    radius = cfg.uav.radius if which == "grid" else cfg.tether.link_radius
     c = p.connect(p.DIRECT)
     try:
         build_bodies(scene, c)
-        probe = p.createMultiBody(0, p.createCollisionShape(p.GEOM_SPHERE, radius=cfg.uav.radius, physicsClientId=c),
+        probe = p.createMultiBody(0, p.createCollisionShape(p.GEOM_SPHERE, radius=radius, physicsClientId=c),
                                   -1, [0, 0, 0], physicsClientId=c)
         p.performCollisionDetection(physicsClientId=c)
         idx = np.argwhere(np.ones(g.shape, bool))
@@ -55,15 +59,15 @@ def test_grid_agrees_with_pybullet_scene():
         for cell in idx[rng.choice(len(idx), 600, replace=False)]:
             lo = np.asarray(g.origin) + cell * g.resolution
             if g.occupied[tuple(cell)]:
-                # Occupied: the cell inflated by the UAV radius overlaps a scene body.
-                # Exact: some box within the UAV radius of the cell (a probe box of the
+                # Occupied: the cell inflated by the radius overlaps a scene body.
+                # Exact: some box within the radius of the cell (a probe box of the
                 # cell's size grown by the radius touches a scene body).
-                box = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=[g.resolution / 2 + cfg.uav.radius - 1e-3] * 3, physicsClientId=c), -1, (lo + g.resolution / 2).tolist(), physicsClientId=c)
+                box = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=[g.resolution / 2 + radius - 1e-3] * 3, physicsClientId=c), -1, (lo + g.resolution / 2).tolist(), physicsClientId=c)
                 touching = [b for b in range(probe) if p.getClosestPoints(box, b, 0.0, physicsClientId=c)]
                 p.removeBody(box, physicsClientId=c)
                 assert touching, f"occupied cell {cell} overlaps nothing"
             else:
-                # Free: a UAV-sized sphere anywhere in the cell (centre and corners) touches nothing.
+                # Free: a sphere of the radius anywhere in the cell (centre and corners) touches nothing.
                 for pt in [lo + g.resolution / 2] + [lo + g.resolution * np.array(k) for k in np.ndindex(2, 2, 2)]:
                     near = [cp for cp in p.getClosestPoints(probe, -1, 0.0, physicsClientId=c)] if False else None
                     p.resetBasePositionAndOrientation(probe, pt.tolist(), [0, 0, 0, 1], physicsClientId=c)
@@ -75,6 +79,23 @@ def test_grid_agrees_with_pybullet_scene():
                     del near
     finally:
         p.disconnect(physicsClientId=c)
+
+
+def test_tether_grid_holds_the_thin_obstacles_inside_the_uav_grid():
+    """The tether's grid (boxes grown by the cable radius) keeps every box, thin railings
+    included, lies inside the UAV's grid with fewer cells, and is what the taut tether of
+    the feature context wraps around (its exactness: test_grid_agrees_with_pybullet_scene)."""
+    s = Scene(load_config())
+    t, g = s.tether_grid, s.grid
+    assert (t.shape, t.resolution, t.origin) == (g.shape, g.resolution, g.origin)
+    assert not np.any(t.occupied & ~g.occupied)
+    assert t.occupied.sum() < g.occupied.sum()
+    for b in s.boxes:
+        idx = g.world_to_index(b.centre)
+        if g.in_bounds(idx):
+            assert t.occupied[idx], f"{b.kind} box at {b.centre} lost from the tether grid"
+    assert s.feature_context.tether_grid is t
+    assert s.feature_context.tether.grid is t
 
 
 def test_special_points_are_free_and_grid_shape():

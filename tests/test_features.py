@@ -106,3 +106,41 @@ def test_feature_bad_inputs():
         visibility_field(g, camera=(0, 0, 0))
     with pytest.raises(ValueError, match="risk.OccupancyGrid"):
         FeatureContext(np.zeros((3, 3), bool))
+
+
+def _grown_pillar():
+    """9x9 grids: the UAV's (pillar grown to a 3x3 block) and the tether's (the bare pillar)."""
+    thin = np.zeros((9, 9), bool)
+    thin[4, 4] = True
+    grown = np.zeros((9, 9), bool)
+    grown[3:6, 3:6] = True
+    return OccupancyGrid(grown, resolution=0.5), OccupancyGrid(thin, resolution=0.5)
+
+
+def test_tether_wraps_the_tether_grid_not_the_uav_grid():
+    """A line from the anchor that clips the grown pillar but passes clear of the bare one:
+    the tether of the UAV's grid bends around the grown block, the tether of its own grid
+    stays straight (no contact, straight length)."""
+    grown, thin = _grown_pillar()
+    path = [(4, 1), (6, 8)]
+    uav_only = path_features(FeatureContext(grown, anchor=(4, 0)), path)
+    own = path_features(FeatureContext(grown, anchor=(4, 0), tether_grid=thin), path)
+    assert uav_only[-1, 5] == 1
+    assert own[-1, 5] == 0
+    assert own[-1, 4] == pytest.approx(np.hypot(2, 8) * 0.5)
+    assert uav_only[-1, 4] > own[-1, 4]
+    # The other features use the UAV's grid either way.
+    np.testing.assert_allclose(own[:, :4], uav_only[:, :4])
+
+
+def test_tether_grid_default_and_bad_inputs():
+    grown, thin = _grown_pillar()
+    assert FeatureContext(grown).tether_grid is grown
+    with pytest.raises(ValueError, match="lattice"):
+        FeatureContext(grown, tether_grid=OccupancyGrid(np.zeros((9, 8), bool), resolution=0.5))
+    with pytest.raises(ValueError, match="lattice"):
+        FeatureContext(grown, tether_grid=OccupancyGrid(thin.occupied, resolution=0.25))
+    with pytest.raises(ValueError, match=r"occupies 8 cells that grid leaves free \(first \(3, 3\)\)"):
+        FeatureContext(thin, tether_grid=grown)
+    with pytest.raises(ValueError, match="tether_grid must be a risk.OccupancyGrid"):
+        FeatureContext(grown, tether_grid=thin.occupied)

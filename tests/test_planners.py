@@ -401,21 +401,31 @@ def test_3d_grid_all_connectivities():
         assert e.risk <= RiskAwarePlanner(grid, els, conn).plan(s, g).risk + 1e-12
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_compiled_exact_mode_matches_python_label_search(seed):
+@pytest.mark.parametrize(
+    "seed,n,density,thin",
+    [(0, 9, 0.25, False), (1, 9, 0.25, False), (2, 9, 0.25, False), (3, 9, 0.25, False), (184, 7, 0.3, True)],
+)
+def test_compiled_exact_mode_matches_python_label_search(seed, n, density, thin):
+    """The compiled search agrees with the label search that steps the tether model. With
+    ``thin`` the tether wraps only half of the UAV's obstacles (its own grid); on this
+    instance a compiled search that tested unwraps on the UAV's grid kept a contact the
+    tether had released, and its cost no longer matched the risk of its path."""
     from planners._labels import label_search
 
     rng = np.random.default_rng(seed)
-    occ = rng.random((9, 9)) < 0.25
-    occ[0, 0] = occ[8, 8] = False
+    occ = rng.random((n, n)) < density
+    occ[0, 0] = occ[n - 1, n - 1] = False
     grid = risk.OccupancyGrid(occ)
-    els = risk.paper_elements(risk.FeatureContext(grid, anchor=(0, 0)))
+    tgrid = risk.OccupancyGrid(occ & (rng.random(occ.shape) < 0.5)) if thin else None
+    els = risk.paper_elements(risk.FeatureContext(grid, anchor=(0, 0), tether_grid=tgrid))
     planner = ExactTetherPlanner(grid, els)
     try:
-        fast = planner.plan((0, 0), (8, 8))
+        fast = planner.plan((0, 0), (n - 1, n - 1))
     except NoPathError:
+        assert not thin  # the thin instance has a path
         return
-    slow = label_search(planner.problem, (0, 0), (8, 8), mode="exact")
+    check_plan(fast, grid, els, (0, 0), (n - 1, n - 1))
+    slow = label_search(planner.problem, (0, 0), (n - 1, n - 1), mode="exact")
     assert "distinct tether contact sequences" in fast.note  # the compiled path ran
     assert fast.risk == pytest.approx(slow.risk, abs=1e-12)
 
