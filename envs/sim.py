@@ -47,6 +47,8 @@ class MoveResult:
     """Failure reason, or None when the state was finished."""
     time: float
     """Simulated time [s] of the move."""
+    contact_time: float = 0.0
+    """Simulated time [s] of the move with a tether link touching the scene."""
 
 
 class StairSim:
@@ -75,6 +77,7 @@ class StairSim:
         self._camera_targets = _CAMERA_OFFSETS * cfg.uav.radius
         self.physics_steps = 0
         self.time = 0.0
+        self.contact_time = 0.0  # [s] with a tether link touching the scene, since reset
         self.uav: Quadrotor | None = None
         self.tether: Tether | None = None
 
@@ -109,6 +112,7 @@ class StairSim:
         self.dist = Disturbances(cfg.disturbances, cfg.uav.mass, cfg.uav.radius, cfg.grid.resolution, rng)
         self.detector = FailureDetector(cfg.failure, cfg.sim.move_timeout)
         self.time = 0.0
+        self.contact_time = 0.0
         self.target = start.copy()
         self.prev_move: np.ndarray | None = None
         self.n_contacts = 0
@@ -137,14 +141,14 @@ class StairSim:
         self.dist.start_move(self.prev_move, move)
         self.prev_move = move
         self.detector.start_move()
-        t0 = self.time
+        t0, c0 = self.time, self.contact_time
         length = float(np.linalg.norm(move))
         duration = max(1.875 * length / self.cfg.sim.cruise_speed, 0.2)
         self.target = goal
         reason = self._follow(start, goal, duration)
         if reason is None:
             reason = self._hold(start, goal, self.cfg.sim.move_timeout, require_finish=True)
-        return MoveResult(reason, self.time - t0)
+        return MoveResult(reason, self.time - t0, self.contact_time - c0)
 
     def _follow(self, a: np.ndarray, b: np.ndarray, duration: float) -> str | None:
         d = b - a
@@ -217,6 +221,8 @@ class StairSim:
             for link in new:
                 teth.snag(link)
         self.n_contacts = len(touching)
+        if touching:
+            self.contact_time += self.dt_ctrl
         to_anchor = self.scene.anchor - st.pos
         to_anchor /= max(math.sqrt(float(to_anchor @ to_anchor)), 1e-9)
         tl = teth.length if teth is not None else 0.0

@@ -287,6 +287,22 @@ def test_tether_contact():
         r.close()
 
 
+def test_move_contact_time_follows_the_cable(quiet_runner):
+    """MoveResult.contact_time is the part of a move with the cable on the scene: zero while
+    the taut tether of the features runs free, most of the move once it wraps the rail."""
+    sim = quiet_runner.sim
+    path = envs.reference_paths(quiet_runner.scene)["green"]
+    contacts = risk.path_features(quiet_runner.scene.feature_context, path)[:, 5]
+    assert contacts[1] == 0 and contacts[-1] >= 1
+    assert sim.reset(path[0], np.random.default_rng(0)) is None
+    moves = [sim.fly_to(c) for c in path[1:]]
+    assert all(m.reason is None and 0.0 <= m.contact_time <= m.time + 1e-9 for m in moves)
+    free = [m.contact_time for m, c in zip(moves, contacts[1:]) if c == 0]
+    assert free[:3] == [0.0, 0.0, 0.0]
+    assert moves[-1].contact_time > 0.5 * moves[-1].time
+    assert sim.contact_time == pytest.approx(sum(m.contact_time for m in moves), abs=1e-9)  # none at the start
+
+
 # -- bad inputs ---------------------------------------------------------------------------------
 def test_bad_paths(runner):
     s = runner.scene.start_cell
