@@ -337,3 +337,31 @@ def test_geodesic_distance_goes_around_walls():
     assert np.isinf(d[0, 6, 0]) and np.isinf(d[3, 0, 0])
     with pytest.raises(ValueError, match="not a free cell"):
         geodesic_distance(grid, (3, 0, 0), 26)
+
+
+def test_rl_episodes_greedy_and_sampled_are_seeded(tmp_path):
+    """Both RL rows of the evaluation replay exactly from the episode seed; the sampled
+    policy's draws come from that seed too (not from the process's torch state)."""
+    import torch
+
+    from training import evaluate, train_rl
+
+    cfg = C.load(train_rl.RLConfig, None, {"total_timesteps": 64, "n_envs": 1, "n_steps": 32,
+                                           "batch_size": 16, "checkpoint_every": 0, "max_episode_steps": 6})
+    train_rl.main(cfg, out=tmp_path)
+    evaluate._init_agent(str(ROOT / "configs/staircase.yaml"), str(tmp_path / "model.zip"), max_steps=6)
+    goal = (8, 8, 10)
+
+    def replay(det):
+        eps = evaluate._episodes([(0, goal, 5, det), (1, goal, 6, det)])
+        return [(i, {k: v for k, v in r.items() if k != "inference_seconds"}) for i, r in eps]
+
+    try:
+        for det in (True, False):
+            torch.manual_seed(1)
+            first = replay(det)
+            torch.manual_seed(2)  # another process state: must not matter
+            assert replay(det) == first
+            assert all(len(r["cells"]) >= 2 for _, r in first)  # the agent moved
+    finally:
+        evaluate._AGENT = None

@@ -38,7 +38,10 @@ from training.metrics import ci_gap, wilson_interval
 
 __all__ = ["EvalConfig", "main", "METHODS"]
 
-METHODS = ("risk_aware_learned", "risk_aware_default", "additive", "shortest", "rl")
+METHODS = ("risk_aware_learned", "risk_aware_default", "additive", "shortest", "rl", "rl_stochastic")
+"""``rl``: the agent's greedy (deterministic) policy; ``rl_stochastic``: the same agent sampling
+its actions, as in training (each episode's draws seeded by the episode seed)."""
+RL_METHODS = {"rl": True, "rl_stochastic": False}  # method -> deterministic
 README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
 CALIBRATION_TOLERANCE = 0.03
 """How far outside the Wilson CI a predicted path risk may lie and still count as calibrated."""
@@ -96,16 +99,19 @@ def _init_agent(scene: str, model_path: str, max_steps: int) -> None:
     _AGENT = (model, env)
 
 
-def _episodes(jobs: list[tuple[int, tuple, int]]) -> list[tuple[int, dict]]:
+def _episodes(jobs: list[tuple[int, tuple, int, bool]]) -> list[tuple[int, dict]]:
+    import torch
+
     model, env = _AGENT
     out = []
-    for i, goal, seed in jobs:
+    for i, goal, seed, deterministic in jobs:
+        torch.manual_seed(seed)  # the stochastic policy's action draws
         obs, info = env.reset(seed=seed, options={"goal": tuple(goal)})
         cells, t_inf, done = [info["cell"]], 0.0, False
         reward, reason, fail_state = 0.0, info["failure_reason"], 0 if info["failure_reason"] else None
         while not done and reason is None:
             t = time.perf_counter()
-            action, _ = model.predict(obs, deterministic=True)
+            action, _ = model.predict(obs, deterministic=deterministic)
             t_inf += time.perf_counter() - t
             obs, reward, term, trunc, info = env.step(int(action))
             cells.append(info["cell"])
@@ -121,7 +127,7 @@ def _episodes(jobs: list[tuple[int, tuple, int]]) -> list[tuple[int, dict]]:
     return out
 
 
-def _run_rl(cfg: EvalConfig, goal, seeds, progress: bool) -> list[dict]:
+def _run_rl(cfg: EvalConfig, goal, seeds, progress: bool, deterministic: bool = True) -> list[dict]:
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from multiprocessing import get_context
 
@@ -130,11 +136,12 @@ def _run_rl(cfg: EvalConfig, goal, seeds, progress: bool) -> list[dict]:
     model_path = resolve(cfg.rl_run) / "model.zip"
     if not model_path.is_file():
         raise ValueError(f"no RL model at {model_path}: run training/train_rl.py first or drop 'rl' from methods")
-    jobs = [(i, goal, s) for i, s in enumerate(seeds)]
+    jobs = [(i, goal, s, deterministic) for i, s in enumerate(seeds)]
     chunks = [jobs[lo : lo + 10] for lo in range(0, len(jobs), 10)]
     res: list = [None] * len(jobs)
     workers = cfg.workers or os.cpu_count() or 1
-    bar = tqdm(total=len(jobs), desc="rl episodes", unit="ep", disable=not progress)
+    bar = tqdm(total=len(jobs), desc=f"rl episodes ({'greedy' if deterministic else 'sampled'})", unit="ep",
+               disable=not progress)
     with ProcessPoolExecutor(min(workers, len(chunks)), mp_context=get_context("spawn"), initializer=_init_agent,
                              initargs=(str(resolve(cfg.scene)), str(model_path), cfg.rl_max_steps)) as ex:
         for fut in as_completed([ex.submit(_episodes, c) for c in chunks]):
@@ -191,8 +198,8 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
         seeds = [trial_seed(cfg.seed, ti, k) for k in range(cfg.trials)]
         task_res = {}
         for method in cfg.methods:
-            if method == "rl":
-                outs = _run_rl(cfg, goal, seeds, progress)
+            if method in RL_METHODS:
+                outs = _run_rl(cfg, goal, seeds, progress, deterministic=RL_METHODS[method])
                 train = json.loads((resolve(cfg.rl_run) / "train.json").read_text())
                 d = _summary(outs) | {
                     "predicted_risk": None,

@@ -133,7 +133,8 @@ def eval_paths(path: Path, scene, results: dict) -> None:
             sc = ax.scatter(*w.T, c=d["state_risk"], cmap=cmap, vmin=0, vmax=0.3, marker=markers.get(m, "o"),
                             s=25, label=f"{m} (pred {d['predicted_risk']:.2f}, obs {d['failure_rate']:.2f})")
         ax.set_title(f"to the {task} viewpoint")
-        ax.legend(fontsize=7, loc="upper left")
+        if ax.get_legend_handles_labels()[0]:  # no planned path among the methods: no legend
+            ax.legend(fontsize=7, loc="upper left")
     if sc is not None:
         fig.colorbar(sc, ax=axes, shrink=0.6, label="state risk 1 - prod_k (1 - r_k)")
     _save(fig, path)
