@@ -365,3 +365,13 @@ def test_rl_episodes_greedy_and_sampled_are_seeded(tmp_path):
             assert all(len(r["cells"]) >= 2 for _, r in first)  # the agent moved
     finally:
         evaluate._AGENT = None
+
+
+def test_atomic_write_replaces_and_leaves_no_temporary(tmp_path):
+    from training import atomic
+
+    f = tmp_path / "out.json"
+    f.write_text("old")
+    atomic.write_text(f, "new")
+    assert f.read_text() == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.json"]

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from training import atomic
 from training import config as C
 from training.shards import ShardError, Trials, code_version, read_shard, write_shard
 
@@ -210,9 +211,7 @@ def _plan_file(out: Path, cfg: CollectConfig, resume: bool) -> list[dict]:
         return saved["paths"]
     plans = plan_paths(cfg)
     out.mkdir(parents=True, exist_ok=True)
-    tmp = f.with_suffix(".tmp")
-    tmp.write_text(json.dumps(ident | {"paths": plans}))
-    os.replace(tmp, f)
+    atomic.write_text(f, json.dumps(ident | {"paths": plans}))
     return plans
 
 

@@ -32,6 +32,7 @@ import numpy as np
 import yaml
 
 import risk
+from training import atomic
 from training import config as C
 from training.collect_trials import fly_paths, resolve, trial_seed
 from training.metrics import ci_gap, wilson_interval
@@ -227,9 +228,9 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
                 }
             task_res[method] = d
         results["tasks"][task] = task_res
-    _atomic(out_dir / "results.json", json.dumps(results, indent=2))
+    atomic.write_text(out_dir / "results.json", json.dumps(results, indent=2))
     table = markdown(results)
-    _atomic(out_dir / "results.md", table)
+    atomic.write_text(out_dir / "results.md", table)
     from training import figures
 
     figures.eval_paths(out_dir / "paths.png", scene, results)
@@ -281,13 +282,7 @@ def update_readme(readme: Path, table: str, cmd: str) -> None:
     head, rest = text.split(README_START, 1)
     _, tail = rest.split(README_END, 1)
     block = f"{README_START}\n_Produced by `{cmd} --readme`; do not edit by hand._\n\n{table}{README_END}"
-    _atomic(readme, head + block + tail)
-
-
-def _atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    atomic.write_text(readme, head + block + tail)
 
 
 def parse(argv: list[str] | None = None):

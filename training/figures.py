@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import risk  # noqa: E402
+from training import atomic  # noqa: E402
 
 __all__ = ["reliability", "curves", "viewpoints", "eval_paths", "eval_failures", "learning_curve"]
 
@@ -97,9 +98,7 @@ def viewpoints(out_dir: Path, model, trials, plans: dict) -> None:
     axes[0, 0].legend(fontsize=7, ncol=4)
     fig.tight_layout()
     _save(fig, Path(out_dir) / "viewpoints.png")
-    tmp = Path(out_dir) / ".viewpoints.txt.tmp"
-    tmp.write_text("\n".join(texts))
-    tmp.replace(Path(out_dir) / "viewpoints.txt")
+    atomic.write_text(Path(out_dir) / "viewpoints.txt", "\n".join(texts))
 
 
 def _scene_axes(fig, n: int, scene):
@@ -161,10 +160,10 @@ def eval_failures(path: Path, scene, results: dict) -> None:
     _save(fig, path)
 
 
-def learning_curve(path: Path, points: list[tuple], cfg) -> None:
+def learning_curve(path: Path, points: list[tuple], cfg, schedule: list[tuple]) -> None:
     """RL training: true success rate and mean progress towards the goal (share of the
     start distance covered) of recent training episodes against env steps, and the shaping
-    weight's schedule on a second axis."""
+    weight's schedule ``(steps, weight)`` on a second axis."""
     pts = np.array(points, float)  # (steps, success rate, progress)
     fig, ax = plt.subplots(figsize=(6.5, 3.8))
     ax.plot(pts[:, 0], pts[:, 1], color="tab:blue", label="success rate")
@@ -173,9 +172,8 @@ def learning_curve(path: Path, points: list[tuple], cfg) -> None:
     ax.set_ylabel("last 100 training episodes")
     ax.set_ylim(-0.02, 1.02)
     ax2 = ax.twinx()
-    grid = np.linspace(0, cfg.total_timesteps, 200)
-    end = cfg.shaping_until * cfg.total_timesteps
-    ax2.plot(grid, cfg.shaping * np.clip(1 - grid / end, 0, None), color="tab:grey", ls="--", label="shaping weight")
+    sched = np.array(schedule, float)
+    ax2.plot(sched[:, 0], sched[:, 1], color="tab:grey", ls="--", label="shaping weight")
     ax2.set_ylabel("shaping weight [per cell]")
     ax2.set_ylim(bottom=0)
     h1, l1 = ax.get_legend_handles_labels()

@@ -23,6 +23,7 @@ import yaml
 
 import risk
 from risk.learned import TrialBatch, fit_learned_risk
+from training import atomic
 from training import config as C
 from training.collect_trials import CollectConfig, collect, resolve
 from training.metrics import brier, ece, per_path
@@ -141,12 +142,6 @@ def _default_curve_risk(batch: TrialBatch) -> np.ndarray:
     return -np.expm1(ls)
 
 
-def _atomic_json(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
-
-
 def main(cfg: FitConfig, out: str | Path | None = None, progress: bool = True) -> Path:
     """Run the whole job; returns the output folder."""
     t0 = time.perf_counter()
@@ -217,7 +212,7 @@ def main(cfg: FitConfig, out: str | Path | None = None, progress: bool = True) -
     figures.curves(out_dir / "curves.png", fit.model, train_b)
     figures.viewpoints(out_dir, fit.model, trials, plans)
     metrics["seconds"]["total"] = time.perf_counter() - t0
-    _atomic_json(out_dir / "metrics.json", metrics)
+    atomic.write_text(out_dir / "metrics.json", json.dumps(metrics, indent=2))
     return out_dir
 
 

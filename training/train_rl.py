@@ -26,6 +26,7 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
+from training import atomic
 from training import config as C
 from training.collect_trials import resolve
 
@@ -311,9 +312,7 @@ class _Curve:
                 if buf:
                     points.append((int(self.num_timesteps), float(np.mean([e["r"] for e in buf])),
                                    float(np.mean([e["progress"] for e in buf]))))
-                    tmp = path.with_suffix(".tmp")  # written as it grows: an interrupt keeps it
-                    tmp.write_text(json.dumps(points))
-                    os.replace(tmp, path)
+                    atomic.write_text(path, json.dumps(points))  # as it grows: an interrupt keeps it
 
             def _on_step(self) -> bool:
                 return True
@@ -409,7 +408,9 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False) -> 
     if curve:
         from training import figures
 
-        figures.learning_curve(out_dir / "learning_curve.png", curve, cfg)
+        steps = np.linspace(0, cfg.total_timesteps, 200)
+        figures.learning_curve(out_dir / "learning_curve.png", curve, cfg,
+                               schedule=[(s, shaping_coef(cfg, s)) for s in steps])
     return out_dir
 
 
