@@ -11,7 +11,11 @@ risk on the trials of ``fit_risk.py`` (default ``runs/trials/default``) twice pe
 
 Prints one JSON line: per model and seed, held-out ECE and Brier, and for every planned path
 of an ``evaluate.py`` results file (default ``runs/evaluate/results.json``) the predicted
-risk, the observed failure rate's Wilson CI and the gap (0 = inside). Needs those two runs.
+risk, the observed failure rate's Wilson CI and the gap (0 = inside); under ``summary``, per
+model, the spread over the seeds (ECE min / median / max, Brier and paths within 0.03 min /
+max, each planned path's predicted risk min / max). The seed only changes the heads'
+initialisation (the split is fit_risk's default), so the spread is the fit's own
+variability. Needs those two runs.
 """
 
 from __future__ import annotations
@@ -51,7 +55,7 @@ def main() -> None:
     ap.add_argument("--trials", default=str(ROOT / "runs/trials/default"))
     ap.add_argument("--results", default=str(ROOT / "runs/evaluate/results.json"))
     ap.add_argument("--scene", default=str(ROOT / "configs/staircase.yaml"))
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(8)))
     a = ap.parse_args()
     for f in (Path(a.trials) / "plan.json", Path(a.results)):
         if not f.is_file():
@@ -86,7 +90,26 @@ def main() -> None:
             out[f"{name}/seed{seed}"] = {"ece": round(ece(pred, y), 4), "brier": round(brier(pred, y), 4),
                                          "within_0.03": sum(abs(v["gap"]) <= 0.03 for v in paths.values()),
                                          "paths": paths}
+    out["summary"] = summary(out, list(models), a.seeds)
     print(json.dumps(out))
+
+
+def summary(out: dict, models: list[str], seeds: list[int]) -> dict:
+    """Per model, the spread of the per-seed results over ``seeds``."""
+    res = {}
+    for name in models:
+        runs = [out[f"{name}/seed{s}"] for s in seeds]
+        e = [r["ece"] for r in runs]
+        b = [r["brier"] for r in runs]
+        w = [r["within_0.03"] for r in runs]
+        res[name] = {
+            "ece": [min(e), round(float(np.median(e)), 4), max(e)],
+            "brier": [min(b), max(b)],
+            "within_0.03": [min(w), max(w)],
+            "predicted": {k: [min(r["paths"][k]["predicted"] for r in runs), max(r["paths"][k]["predicted"] for r in runs)]
+                          for k in runs[0]["paths"]},
+        }
+    return res
 
 
 if __name__ == "__main__":

@@ -12,7 +12,9 @@
    ``Scene.feature_context`` uses).
 2. Exposure. Over the states where the feature (tether's grid) says one contact or more:
    the mean move time [s], the mean time with the cable on the scene
-   (``MoveResult.contact_time`` [s]), and the share of such states where the flight
+   (``MoveResult.contact_time`` [s]), the mean cable exposure (``MoveResult.link_seconds``
+   [link s]: touching links integrated over the move, what the snag hazard scales with),
+   the charged failures per link second, and the share of such states where the flight
    failed with ``tether_contact`` or ``stuck`` (the failures the contact element is
    charged with), for the training-like paths and, when ``--results`` exists, for every
    planned path of ``evaluate.py`` (``--planned-trials`` trials each); with ``--model``
@@ -41,9 +43,10 @@ K_CONTACTS = risk.FEATURE_NAMES.index("tether_contacts")
 CHARGED = ("tether_contact", "stuck")
 
 
-def _fly(jobs: list[tuple[list, int]]) -> list[list[tuple[int, float, float, str | None]]]:
+def _fly(jobs: list[tuple[list, int]]) -> list[list[tuple[int, float, float, float, str | None]]]:
     """Per job and reached state s_1, s_2, ...: (cable touching at the end 0/1, move time [s],
-    contact time [s], failure reason or None); the list stops at the failing state."""
+    contact time [s], exposure [link s], failure reason or None); the list stops at the
+    failing state."""
     out = []
     with TrialRunner() as runner:
         sim = runner.sim
@@ -53,7 +56,7 @@ def _fly(jobs: list[tuple[list, int]]) -> list[list[tuple[int, float, float, str
             if sim.reset(p[0], np.random.default_rng(seed)) is None:
                 for cell in p[1:]:
                     res = sim.fly_to(cell)
-                    moves.append((int(sim.n_contacts > 0), res.time, res.contact_time, res.reason))
+                    moves.append((int(sim.n_contacts > 0), res.time, res.contact_time, res.link_seconds, res.reason))
                     if res.reason is not None:
                         break
             out.append(moves)
@@ -75,7 +78,7 @@ def agreement(ctx: risk.FeatureContext, paths: list[np.ndarray], flown: list) ->
     """Cable touching vs the contact feature at the end of every completed move."""
     feat, touch = [], []
     for p, moves in zip(paths, flown):
-        done = [m for m in moves if m[3] is None]
+        done = [m for m in moves if m[-1] is None]
         c = risk.path_features(ctx, p)[1 : 1 + len(done), K_CONTACTS]
         feat += (c > 0).tolist()
         touch += [m[0] for m in done]
@@ -89,16 +92,17 @@ def agreement(ctx: risk.FeatureContext, paths: list[np.ndarray], flown: list) ->
 
 
 def exposure(ctx: risk.FeatureContext, paths: list[np.ndarray], flown: list, model=None) -> dict:
-    """Move time, cable contact time and charged failures over the states in contact."""
-    dt, ct, fail, r = [], [], [], []
+    """Move time, cable contact time, exposure and charged failures over the states in contact."""
+    dt, ct, ls, fail, r = [], [], [], [], []
     for p, moves in zip(paths, flown):
         f = risk.path_features(ctx, p)
         rc = model.risk(f)[:, model.feature_names.index("tether_contacts")] if model is not None else None
-        for i, (_, t, c, reason) in enumerate(moves, start=1):
+        for i, (_, t, c, links, reason) in enumerate(moves, start=1):
             if f[i, K_CONTACTS] < 1:
                 continue
             dt.append(t)
             ct.append(c)
+            ls.append(links)
             fail.append(reason in CHARGED)
             if rc is not None:
                 r.append(rc[i])
@@ -108,7 +112,9 @@ def exposure(ctx: risk.FeatureContext, paths: list[np.ndarray], flown: list, mod
         "contact_states": len(dt),
         "move_time_s": round(float(np.mean(dt)), 3),
         "cable_contact_s": round(float(np.mean(ct)), 3),
+        "exposure_link_s": round(float(np.mean(ls)), 3),
         "charged_failures_per_state": round(float(np.mean(fail)), 4),
+        "charged_failures_per_link_s": round(float(np.sum(fail) / np.sum(ls)), 4) if np.sum(ls) > 0 else None,
     }
     if r:
         out["learned_contact_r_per_state"] = round(float(np.mean(r)), 4)

@@ -49,6 +49,11 @@ class MoveResult:
     """Simulated time [s] of the move."""
     contact_time: float = 0.0
     """Simulated time [s] of the move with a tether link touching the scene."""
+    link_seconds: float = 0.0
+    """Cable exposure of the move [link s]: the number of tether links touching the scene,
+    integrated over the move's time. Snags catch per touching link per second
+    (``disturbances.snag_rate``), so this, not ``contact_time``, is what their hazard scales
+    with. A diagnostic like ``contact_time``: nothing reads it back into the physics."""
 
 
 class StairSim:
@@ -78,6 +83,7 @@ class StairSim:
         self.physics_steps = 0
         self.time = 0.0
         self.contact_time = 0.0  # [s] with a tether link touching the scene, since reset
+        self.link_seconds = 0.0  # [link s] touching links integrated over time, since reset
         self.uav: Quadrotor | None = None
         self.tether: Tether | None = None
 
@@ -113,6 +119,7 @@ class StairSim:
         self.detector = FailureDetector(cfg.failure, cfg.sim.move_timeout)
         self.time = 0.0
         self.contact_time = 0.0
+        self.link_seconds = 0.0
         self.target = start.copy()
         self.prev_move: np.ndarray | None = None
         self.n_contacts = 0
@@ -141,14 +148,14 @@ class StairSim:
         self.dist.start_move(self.prev_move, move)
         self.prev_move = move
         self.detector.start_move()
-        t0, c0 = self.time, self.contact_time
+        t0, c0, l0 = self.time, self.contact_time, self.link_seconds
         length = float(np.linalg.norm(move))
         duration = max(1.875 * length / self.cfg.sim.cruise_speed, 0.2)
         self.target = goal
         reason = self._follow(start, goal, duration)
         if reason is None:
             reason = self._hold(start, goal, self.cfg.sim.move_timeout, require_finish=True)
-        return MoveResult(reason, self.time - t0, self.contact_time - c0)
+        return MoveResult(reason, self.time - t0, self.contact_time - c0, self.link_seconds - l0)
 
     def _follow(self, a: np.ndarray, b: np.ndarray, duration: float) -> str | None:
         d = b - a
@@ -223,6 +230,7 @@ class StairSim:
         self.n_contacts = len(touching)
         if touching:
             self.contact_time += self.dt_ctrl
+            self.link_seconds += self.n_contacts * self.dt_ctrl
         to_anchor = self.scene.anchor - st.pos
         to_anchor /= max(math.sqrt(float(to_anchor @ to_anchor)), 1e-9)
         tl = teth.length if teth is not None else 0.0

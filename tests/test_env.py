@@ -301,6 +301,13 @@ def test_move_contact_time_follows_the_cable(quiet_runner):
     assert free[:3] == [0.0, 0.0, 0.0]
     assert moves[-1].contact_time > 0.5 * moves[-1].time
     assert sim.contact_time == pytest.approx(sum(m.contact_time for m in moves), abs=1e-9)  # none at the start
+    # link_seconds counts links: zero without contact, at least contact_time with it (one
+    # link or more touching), at most all links for the whole move.
+    n_links = len(sim.tether.links)
+    assert all(m.contact_time - 1e-9 <= m.link_seconds <= n_links * m.contact_time + 1e-9 for m in moves)
+    assert all(m.link_seconds == 0.0 for m in moves if m.contact_time == 0.0)
+    assert moves[-1].link_seconds >= moves[-1].contact_time > 0
+    assert sim.link_seconds == pytest.approx(sum(m.link_seconds for m in moves), abs=1e-9)
 
 
 # -- bad inputs ---------------------------------------------------------------------------------
