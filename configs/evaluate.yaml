@@ -1,9 +1,12 @@
 # python training/evaluate.py  (defaults: training.evaluate.EvalConfig; this file overrides)
 name: evaluate
 tasks: [green, red]
-methods: [risk_aware_learned, risk_aware_default, additive, shortest, rl, rl_stochastic]
+methods: [risk_aware_learned, risk_aware_default, additive, shortest, rl, rl_stochastic, rl_per_task]
 trials: 200
 seed: 1000
 fit_run: runs/default
 rl_run: runs/rl
+rl_task_runs:      # rl_per_task: agents trained on one task each
+  green: runs/rl_green   # python training/train_rl.py --out runs/rl_green "tasks=[green]"
+  red: runs/rl_red       # python training/train_rl.py --out runs/rl_red "tasks=[red]"
 rl_max_steps: 40

@@ -27,3 +27,4 @@ evaluate:
   trials: 20
   fit_run: runs/quick
   rl_run: runs/rl_quick
+  methods: [risk_aware_learned, risk_aware_default, additive, shortest, rl, rl_stochastic]  # no per-task agents here

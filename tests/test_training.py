@@ -184,6 +184,24 @@ def test_results_table_and_readme_block(tmp_path):
         update_readme(_no_block(tmp_path), table, cmd="x")
 
 
+def test_per_task_agent_config_and_goal_check():
+    """rl_per_task needs a run for every task, and that run must have trained on the task's
+    viewpoint alone; each method reads its own run folder."""
+    from training import evaluate
+
+    with pytest.raises(C.ConfigError, match=r"rl_task_runs has no run for task\(s\) \['red'\]"):
+        C.load(evaluate.EvalConfig, None, {"rl_task_runs": {"green": "runs/g"}})
+    cfg = C.load(evaluate.EvalConfig, None, {"methods": ["rl"], "rl_task_runs": {"green": "runs/g"}})  # not used
+    ev = C.load(evaluate.EvalConfig, None, {"rl_run": "runs/all", "rl_task_runs": {"green": "runs/g", "red": "runs/r"}})
+    assert ev.rl_folder("rl", "red") == ev.rl_folder("rl_stochastic", "red") == "runs/all"
+    assert ev.rl_folder("rl_per_task", "red") == "runs/r"
+    assert cfg.methods == ["rl"]
+    evaluate.check_task_agent({"goals": [[8, 2, 9]]}, "red", (8, 2, 9), "runs/r")
+    for goals in ([[8, 8, 10], [8, 2, 9]], [[8, 8, 10]], []):
+        with pytest.raises(ValueError, match="rl_per_task on 'red'"):
+            evaluate.check_task_agent({"goals": goals}, "red", (8, 2, 9), "runs/r")
+
+
 def _no_block(tmp_path):
     f = tmp_path / "plain.md"
     f.write_text("no markers\n")
@@ -202,8 +220,13 @@ def test_quick_end_to_end(tmp_path):
     rl_cfg = C.load(train_rl.RLConfig, None, {"total_timesteps": 64, "n_envs": 1, "n_steps": 32,
                                               "batch_size": 16, "checkpoint_every": 0})
     train_rl.main(rl_cfg, out=tmp_path / "rl")
+    rl_cfg = C.load(train_rl.RLConfig, None, {**C.to_dict(rl_cfg), "tasks": ["green"]})
+    train_rl.main(rl_cfg, out=tmp_path / "rl_green")
+    rl_cfg = C.load(train_rl.RLConfig, None, {**C.to_dict(rl_cfg), "tasks": ["red"]})
+    train_rl.main(rl_cfg, out=tmp_path / "rl_red")
     ev = C.load(evaluate.EvalConfig, None, {"trials": 3, "fit_run": str(tmp_path / "fit"),
-                                            "rl_run": str(tmp_path / "rl")})
+                                            "rl_run": str(tmp_path / "rl"),
+                                            "rl_task_runs": {t: str(tmp_path / f"rl_{t}") for t in ("green", "red")}})
     d = evaluate.main(ev, out=tmp_path / "eval", progress=False)
     res = json.loads((d / "results.json").read_text())
     assert set(res["tasks"]) == {"green", "red"}

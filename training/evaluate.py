@@ -7,7 +7,9 @@ Per task (start -> each viewpoint), compares
 * ``risk_aware_default``: the same planner with the hand-set default curves,
 * ``additive``: the conventional additive planner (Sec. IV.C),
 * ``shortest``: the shortest path,
-* ``rl``: the PPO/DQN agent of train_rl.py (flying closed loop in TetheredStair-v0).
+* ``rl``: the PPO/DQN agent of train_rl.py (flying closed loop in TetheredStair-v0), one
+  policy for all tasks; ``rl_stochastic``: the same agent sampling its actions;
+  ``rl_per_task``: an agent trained on that task alone (``rl_task_runs``), greedy.
 
 Each planner path is flown ``trials`` times with different seeds; the agent runs as many
 episodes. Reported per method: success rate with a Wilson 95% CI, predicted path risk
@@ -39,10 +41,11 @@ from training.metrics import ci_gap, wilson_interval
 
 __all__ = ["EvalConfig", "main", "METHODS"]
 
-METHODS = ("risk_aware_learned", "risk_aware_default", "additive", "shortest", "rl", "rl_stochastic")
+METHODS = ("risk_aware_learned", "risk_aware_default", "additive", "shortest", "rl", "rl_stochastic", "rl_per_task")
 """``rl``: the agent's greedy (deterministic) policy; ``rl_stochastic``: the same agent sampling
-its actions, as in training (each episode's draws seeded by the episode seed)."""
-RL_METHODS = {"rl": True, "rl_stochastic": False}  # method -> deterministic
+its actions, as in training (each episode's draws seeded by the episode seed);
+``rl_per_task``: per task, the greedy policy of an agent trained on that task alone."""
+RL_METHODS = {"rl": True, "rl_stochastic": False, "rl_per_task": True}  # method -> deterministic
 README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
 CALIBRATION_TOLERANCE = 0.03
 """How far outside the Wilson CI a predicted path risk may lie and still count as calibrated."""
@@ -67,7 +70,10 @@ class EvalConfig:
     fit_run: str = "runs/default"
     """fit_risk.py output folder (model.pt)."""
     rl_run: str = "runs/rl"
-    """train_rl.py output folder (model.zip, train.json)."""
+    """train_rl.py output folder (model.zip, train.json) of the agent of all tasks."""
+    rl_task_runs: dict[str, str] = field(default_factory=lambda: {"green": "runs/rl_green", "red": "runs/rl_red"})
+    """Task -> train_rl.py output folder of an agent trained on that task alone
+    (``rl_per_task``), e.g. ``python training/train_rl.py --out runs/rl_red "tasks=[red]"``."""
     rl_max_steps: int = 40
     """Episode step limit for the agent."""
     workers: int = 0
@@ -81,6 +87,16 @@ class EvalConfig:
             raise C.ConfigError(f"trials must be >= 1, got {self.trials}")
         if not self.tasks:
             raise C.ConfigError("tasks must name at least one viewpoint")
+        if not isinstance(self.rl_task_runs, dict):
+            raise C.ConfigError(f"rl_task_runs must map task -> run folder, got {self.rl_task_runs!r}")
+        missing = [t for t in self.tasks if t not in self.rl_task_runs]
+        if "rl_per_task" in self.methods and missing:
+            raise C.ConfigError(f"rl_per_task: rl_task_runs has no run for task(s) {missing}; "
+                                "train one with train_rl.py --out DIR \"tasks=[TASK]\" or drop rl_per_task from methods")
+
+    def rl_folder(self, method: str, task: str) -> str:
+        """The train_rl.py output folder ``method`` uses on ``task``."""
+        return self.rl_task_runs[task] if method == "rl_per_task" else self.rl_run
 
 
 # -- RL rollouts (worker side) -------------------------------------------------------------------
@@ -128,15 +144,15 @@ def _episodes(jobs: list[tuple[int, tuple, int, bool]]) -> list[tuple[int, dict]
     return out
 
 
-def _run_rl(cfg: EvalConfig, goal, seeds, progress: bool, deterministic: bool = True) -> list[dict]:
+def _run_rl(cfg: EvalConfig, run: str, goal, seeds, progress: bool, deterministic: bool = True) -> list[dict]:
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from multiprocessing import get_context
 
     from tqdm import tqdm
 
-    model_path = resolve(cfg.rl_run) / "model.zip"
+    model_path = resolve(run) / "model.zip"
     if not model_path.is_file():
-        raise ValueError(f"no RL model at {model_path}: run training/train_rl.py first or drop 'rl' from methods")
+        raise ValueError(f"no RL model at {model_path}: run training/train_rl.py first or drop the RL methods")
     jobs = [(i, goal, s, deterministic) for i, s in enumerate(seeds)]
     chunks = [jobs[lo : lo + 10] for lo in range(0, len(jobs), 10)]
     res: list = [None] * len(jobs)
@@ -151,6 +167,22 @@ def _run_rl(cfg: EvalConfig, goal, seeds, progress: bool, deterministic: bool = 
                 bar.update(1)
     bar.close()
     return res
+
+
+def check_task_agent(train: dict, task: str, goal, run: str) -> None:
+    """Raise ValueError unless the run (its ``train.json``) trained on ``task``'s goal alone."""
+    goals = [list(map(int, g)) for g in train.get("goals", [])]
+    if goals != [list(map(int, goal))]:
+        raise ValueError(f"rl_per_task on {task!r}: {run} was trained on goals {goals}, "
+                         f"not on {task}'s viewpoint {list(map(int, goal))} alone")
+
+
+def _train_info(run: str) -> dict:
+    """``train.json`` of a train_rl.py run folder."""
+    f = resolve(run) / "train.json"
+    if not f.is_file():
+        raise ValueError(f"no {f}: run training/train_rl.py first or drop the RL methods")
+    return json.loads(f.read_text())
 
 
 # -- planners ------------------------------------------------------------------------------------
@@ -200,8 +232,11 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
         task_res = {}
         for method in cfg.methods:
             if method in RL_METHODS:
-                outs = _run_rl(cfg, goal, seeds, progress, deterministic=RL_METHODS[method])
-                train = json.loads((resolve(cfg.rl_run) / "train.json").read_text())
+                run = cfg.rl_folder(method, task)
+                train = _train_info(run)
+                if method == "rl_per_task":
+                    check_task_agent(train, task, goal, run)
+                outs = _run_rl(cfg, run, goal, seeds, progress, deterministic=RL_METHODS[method])
                 d = _summary(outs) | {
                     "predicted_risk": None,
                     "inference_seconds_per_episode": float(np.mean([o["inference_seconds"] for o in outs])),

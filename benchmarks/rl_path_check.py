@@ -1,0 +1,95 @@
+"""Does the learned risk rank the RL agent's path and the planner's path the right way round?
+
+    python benchmarks/rl_path_check.py [--task red] [--run runs/rl_red] [--episodes 200]
+        [--trials 200] [--results runs/evaluate/results.json] [--model runs/default/model.pt]
+
+The agent (``--run``, a train_rl.py folder) flies ``--episodes`` greedy episodes to the
+task's viewpoint, seeded like ``evaluate.py``. Its most frequent successful cell sequence is
+then flown open loop, as a planned path, ``--trials`` times (the same seeds as the planner's
+path below, which are not evaluate.py's), and so is the learned planner's path of the
+evaluate.py results file. For both: the learned model's predicted risk (Eq. 3), the observed
+failure rate with its Wilson 95% CI, and the failure reasons. The planner is exact for the
+model, so if the agent's path fails less often in flight but the model scores it riskier, the
+model (not the search) ranks these two paths wrongly.
+
+Last line: JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+import envs
+import risk
+from risk.learned import LearnedRisk
+from training import config as C
+from training.collect_trials import fly_paths, trial_seed
+from training.evaluate import EvalConfig, _run_rl
+from training.metrics import ci_gap, wilson_interval
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _open_loop(scene_file: str, model: LearnedRisk, ctx, path: list, seeds: list[int], label: str) -> dict:
+    recs = fly_paths(scene_file, [(path, s) for s in seeds], desc=label, progress=False)
+    fails = sum(not r.success for r in recs)
+    lo, hi = wilson_interval(fails, len(recs))
+    pred = risk.path_risk(model.risk(risk.path_features(ctx, np.asarray(path))))
+    return {
+        "path": path,
+        "predicted_risk": round(pred, 3),
+        "observed_failure": round(fails / len(recs), 3),
+        "failure_ci": [round(float(lo), 3), round(float(hi), 3)],
+        "gap": round(ci_gap(pred, (lo, hi)), 3),
+        "failure_reasons": dict(Counter(r.failure_reason for r in recs if not r.success)),
+    }
+
+
+def main(task: str, run: str, episodes: int, trials: int, results: Path, model_path: Path, seed: int = 1000) -> dict:
+    if episodes < 1 or trials < 1:
+        raise ValueError("--episodes and --trials must be >= 1")
+    for f in (results, model_path, ROOT / run / "model.zip"):
+        if not Path(f).is_file():
+            raise ValueError(f"{f} not found: run fit_risk.py, train_rl.py and evaluate.py first")
+    cfg = C.load(EvalConfig, None, {"tasks": [task], "rl_run": run})
+    scene = envs.Scene(envs.load_config(ROOT / cfg.scene))
+    if task not in scene.viewpoint_cells:
+        raise ValueError(f"unknown task {task!r}; viewpoints: {sorted(scene.viewpoint_cells)}")
+    goal = scene.viewpoint_cells[task]
+    planned = json.loads(Path(results).read_text())["tasks"].get(task, {}).get("risk_aware_learned", {}).get("path")
+    if not planned:
+        raise ValueError(f"{results} has no risk_aware_learned path for {task!r}")
+    ti = list(scene.viewpoint_cells).index(task)
+    eps = _run_rl(cfg, run, goal, [trial_seed(seed, ti, k) for k in range(episodes)], progress=True)
+    won = Counter(tuple(map(tuple, e["cells"])) for e in eps if e["success"])
+    out: dict = {"task": task, "run": run, "episodes": episodes, "successes": sum(e["success"] for e in eps),
+                 "distinct_successful_paths": len(won), "trials": trials}
+    model = LearnedRisk.load(model_path)
+    ctx = scene.feature_context
+    seeds = [trial_seed(seed + 1, ti, k) for k in range(trials)]
+    scene_file = str(ROOT / cfg.scene)
+    if won:
+        path, n = won.most_common(1)[0]
+        out["agent_path"] = _open_loop(scene_file, model, ctx, [list(c) for c in path], seeds, "agent path") | {"episodes": n}
+    out["planner_path"] = _open_loop(scene_file, model, ctx, planned, seeds, "planner path")
+    return out
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--task", default="red")
+    ap.add_argument("--run", default="runs/rl_red")
+    ap.add_argument("--episodes", type=int, default=200)
+    ap.add_argument("--trials", type=int, default=200)
+    ap.add_argument("--results", type=Path, default=ROOT / "runs/evaluate/results.json")
+    ap.add_argument("--model", type=Path, default=ROOT / "runs/default/model.pt")
+    a = ap.parse_args()
+    try:
+        print(json.dumps(main(a.task, a.run, a.episodes, a.trials, a.results, a.model)))
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
