@@ -22,40 +22,33 @@ import json
 from collections import Counter
 from pathlib import Path
 
-import numpy as np
-
 import envs
-import risk
 from risk.learned import LearnedRisk
 from training import config as C
-from training.collect_trials import fly_paths, trial_seed
-from training.evaluate import EvalConfig, _run_rl
-from training.metrics import ci_gap, wilson_interval
+from training.collect_trials import trial_seed
+from training.evaluate import EvalConfig, _run_rl, score_path
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _open_loop(scene_file: str, model: LearnedRisk, ctx, path: list, seeds: list[int], label: str) -> dict:
-    recs = fly_paths(scene_file, [(path, s) for s in seeds], desc=label, progress=False)
-    fails = sum(not r.success for r in recs)
-    lo, hi = wilson_interval(fails, len(recs))
-    pred = risk.path_risk(model.risk(risk.path_features(ctx, np.asarray(path))))
+def _open_loop(cfg: EvalConfig, scene, model: LearnedRisk, path: list, seeds: list[int], label: str) -> dict:
+    d = score_path(cfg, scene, model, path, seeds, desc=label, progress=False)
     return {
-        "path": path,
-        "predicted_risk": round(pred, 3),
-        "observed_failure": round(fails / len(recs), 3),
-        "failure_ci": [round(float(lo), 3), round(float(hi), 3)],
-        "gap": round(ci_gap(pred, (lo, hi)), 3),
-        "failure_reasons": dict(Counter(r.failure_reason for r in recs if not r.success)),
+        "path": d["path"],
+        "predicted_risk": round(d["predicted_risk"], 3),
+        "observed_failure": round(d["failure_rate"], 3),
+        "failure_ci": [round(c, 3) for c in d["failure_ci"]],
+        "gap": round(d["calibration_gap"], 3),
+        "failure_reasons": d["failure_reasons"],
     }
 
 
 def main(task: str, run: str, episodes: int, trials: int, results: Path, model_path: Path, seed: int = 1000) -> dict:
     if episodes < 1 or trials < 1:
         raise ValueError("--episodes and --trials must be >= 1")
-    for f in (results, model_path, ROOT / run / "model.zip"):
+    for f in (results, model_path):
         if not Path(f).is_file():
-            raise ValueError(f"{f} not found: run fit_risk.py, train_rl.py and evaluate.py first")
+            raise ValueError(f"{f} not found: run fit_risk.py and evaluate.py first")
     cfg = C.load(EvalConfig, None, {"tasks": [task], "rl_run": run})
     scene = envs.Scene(envs.load_config(ROOT / cfg.scene))
     if task not in scene.viewpoint_cells:
@@ -70,13 +63,11 @@ def main(task: str, run: str, episodes: int, trials: int, results: Path, model_p
     out: dict = {"task": task, "run": run, "episodes": episodes, "successes": sum(e["success"] for e in eps),
                  "distinct_successful_paths": len(won), "trials": trials}
     model = LearnedRisk.load(model_path)
-    ctx = scene.feature_context
     seeds = [trial_seed(seed + 1, ti, k) for k in range(trials)]
-    scene_file = str(ROOT / cfg.scene)
     if won:
         path, n = won.most_common(1)[0]
-        out["agent_path"] = _open_loop(scene_file, model, ctx, [list(c) for c in path], seeds, "agent path") | {"episodes": n}
-    out["planner_path"] = _open_loop(scene_file, model, ctx, planned, seeds, "planner path")
+        out["agent_path"] = _open_loop(cfg, scene, model, [list(c) for c in path], seeds, "agent path") | {"episodes": n}
+    out["planner_path"] = _open_loop(cfg, scene, model, planned, seeds, "planner path")
     return out
 
 

@@ -69,14 +69,12 @@ def test_grid_agrees_with_pybullet_scene(which):
             else:
                 # Free: a sphere of the radius anywhere in the cell (centre and corners) touches nothing.
                 for pt in [lo + g.resolution / 2] + [lo + g.resolution * np.array(k) for k in np.ndindex(2, 2, 2)]:
-                    near = [cp for cp in p.getClosestPoints(probe, -1, 0.0, physicsClientId=c)] if False else None
                     p.resetBasePositionAndOrientation(probe, pt.tolist(), [0, 0, 0, 1], physicsClientId=c)
                     for body in range(p.getNumBodies(physicsClientId=c)):
                         if body == probe:
                             continue
                         cps = p.getClosestPoints(probe, body, 0.0, physicsClientId=c)
                         assert not [q for q in cps if q[8] < -1e-6], f"free cell {cell} touches body {body} at {pt}"
-                    del near
     finally:
         p.disconnect(physicsClientId=c)
 

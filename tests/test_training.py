@@ -191,11 +191,11 @@ def test_per_task_agent_config_and_goal_check():
 
     with pytest.raises(C.ConfigError, match=r"rl_task_runs has no run for task\(s\) \['red'\]"):
         C.load(evaluate.EvalConfig, None, {"rl_task_runs": {"green": "runs/g"}})
-    cfg = C.load(evaluate.EvalConfig, None, {"methods": ["rl"], "rl_task_runs": {"green": "runs/g"}})  # not used
+    # Without rl_per_task among the methods, a partial mapping is fine (nothing raised).
+    C.load(evaluate.EvalConfig, None, {"methods": ["rl"], "rl_task_runs": {"green": "runs/g"}})
     ev = C.load(evaluate.EvalConfig, None, {"rl_run": "runs/all", "rl_task_runs": {"green": "runs/g", "red": "runs/r"}})
     assert ev.rl_folder("rl", "red") == ev.rl_folder("rl_stochastic", "red") == "runs/all"
     assert ev.rl_folder("rl_per_task", "red") == "runs/r"
-    assert cfg.methods == ["rl"]
     evaluate.check_task_agent({"goals": [[8, 2, 9]]}, "red", (8, 2, 9), "runs/r")
     for goals in ([[8, 8, 10], [8, 2, 9]], [[8, 8, 10]], []):
         with pytest.raises(ValueError, match="rl_per_task on 'red'"):

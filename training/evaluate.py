@@ -185,6 +185,25 @@ def _train_info(run: str) -> dict:
     return json.loads(f.read_text())
 
 
+def score_path(cfg: EvalConfig, scene, model, path, seeds, desc: str = "trials", progress: bool = True) -> dict:
+    """Fly ``path`` (cells) open loop once per seed and set its learned predicted risk (Eq. 3)
+    against the observed failure rate: the summary of :func:`_summary` plus predicted risk,
+    calibration gap, path, per-state risk and the failing states."""
+    path = np.asarray(path)
+    recs = fly_paths(cfg.scene, [(path.tolist(), s) for s in seeds], cfg.workers, desc=desc, progress=progress)
+    outs = [{"success": r.success, "reason": r.failure_reason, "failed_state": r.failed_state} for r in recs]
+    table = model.risk(risk.path_features(scene.feature_context, path))
+    predicted = risk.path_risk(table)
+    d = _summary(outs)
+    return d | {
+        "predicted_risk": predicted,
+        "calibration_gap": ci_gap(predicted, d["failure_ci"]),
+        "path": path.tolist(),
+        "state_risk": risk.state_risk(table).tolist(),
+        "failed_states": [o["failed_state"] for o in outs if not o["success"]],
+    }
+
+
 # -- planners ------------------------------------------------------------------------------------
 def _plan(method: str, scene, model, start, goal):
     from planners import AdditivePlanner, RiskAwarePlanner, ShortestPathPlanner
@@ -245,22 +264,8 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
                 }
             else:
                 path, secs = _plan(method, scene, model, start, goal)
-                recs = fly_paths(cfg.scene, [(path.tolist(), s) for s in seeds], cfg.workers,
-                                 desc=f"{task}/{method}", progress=progress)
-                outs = [{"success": r.success, "reason": r.failure_reason, "failed_state": r.failed_state}
-                        for r in recs]
-                feats = risk.path_features(scene.feature_context, path)
-                table = model.risk(feats)
-                predicted = risk.path_risk(table)
-                d = _summary(outs)
-                d |= {
-                    "predicted_risk": predicted,
-                    "calibration_gap": ci_gap(predicted, d["failure_ci"]),
-                    "plan_seconds": secs,
-                    "path": path.tolist(),
-                    "state_risk": risk.state_risk(table).tolist(),
-                    "failed_states": [o["failed_state"] for o in outs if not o["success"]],
-                }
+                d = score_path(cfg, scene, model, path, seeds, desc=f"{task}/{method}", progress=progress)
+                d["plan_seconds"] = secs
             task_res[method] = d
         results["tasks"][task] = task_res
     atomic.write_text(out_dir / "results.json", json.dumps(results, indent=2))
