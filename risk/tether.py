@@ -197,6 +197,19 @@ class TautTether:
         """Tether length [m] from the anchor through the contacts to the UAV."""
         return self.length_cells(state) * self.grid.resolution
 
+    def bend(self, state: TetherState) -> float:
+        """Total bend [rad] of the taut tether at its contacts: the sum over the contacts of
+        the angle between the segment arriving at the contact and the segment leaving it
+        (0 with no contact; a tether wrapped a quarter turn around one corner bends pi/2).
+        How far the cable wraps the edges, as opposed to how many edges it touches."""
+        seg = np.diff(self.polyline(state), axis=0)
+        norm = np.linalg.norm(seg, axis=1)
+        seg, norm = seg[norm > 1e-12], norm[norm > 1e-12]  # a UAV sitting on its last contact
+        if len(seg) < 2:
+            return 0.0
+        cos = np.einsum("ij,ij->i", seg[1:], seg[:-1]) / (norm[1:] * norm[:-1])
+        return float(np.arccos(np.clip(cos, -1.0, 1.0)).sum())
+
     def polyline(self, state: TetherState) -> np.ndarray:
         """(m + 2, ndim) array of cell coordinates: anchor, contacts, UAV."""
         return np.asarray([self.anchor, *state.contacts, state.position], dtype=float)

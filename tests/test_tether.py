@@ -42,6 +42,22 @@ def test_wrap_around_pillar_gives_one_contact_and_taut_length():
     assert t.length_m(end) > straight
 
 
+def test_bend_is_the_turn_at_the_contacts():
+    g = _pillar()
+    t = TautTether(g, anchor=(0, 0))
+    states = t.run(_around_path())
+    assert t.bend(states[0]) == 0.0 and t.bend(states[10]) == 0.0  # no contact yet
+    end = states[-1]
+    c = np.asarray(end.contacts[0])
+    u, v = c - np.array([0.0, 0.0]), np.array([10.0, 10.0]) - c
+    expected = np.arccos(u @ v / (np.linalg.norm(u) * np.linalg.norm(v)))
+    assert t.bend(end) == pytest.approx(expected)
+    assert 0.05 < t.bend(end) < np.pi / 2
+    # flying on north past the pillar wraps the cable further round the same corner
+    more = t.step(end, (10, 11))
+    assert more.contacts == end.contacts and t.bend(more) > t.bend(end)
+
+
 def test_flying_back_unwraps_to_zero():
     g = _pillar()
     t = TautTether(g, anchor=(0, 0))

@@ -96,6 +96,19 @@ def test_shard_round_trip_and_corruption(tmp_path):
         read_shard(tmp_path / "shard_09999.npz")
 
 
+def test_trials_from_records_keeps_each_flight_and_its_states():
+    from types import SimpleNamespace as R
+
+    recs = [R(path=np.zeros((3, 3), int), features=np.full((3, 6), 0.5), failed_state=None, failure_reason=None),
+            R(path=np.ones((2, 3), int), features=np.full((2, 6), 2.0), failed_state=1, failure_reason="stuck")]
+    t = Trials.from_records([4, 5], [7, 8], [11, 12], recs)
+    assert list(t.fail) == [-1, 1] and list(t.reason) == ["", "stuck"] and list(t.length) == [3, 2]
+    assert t.trial_features(1)[0, 0] == 2.0 and t.trial_cells(0).shape == (3, 3)
+    assert list(Trials.concat([_trials(), t]).job) == [0, 1, 2, 4, 5]
+    with pytest.raises(ShardError, match="empty"):
+        Trials.from_records([], [], [], [])
+
+
 def _tiny(out, **kw):
     d = dict(out=str(out), train_paths=2, train_trials=2, eval_paths=1, eval_trials=4, max_states=4,
              shard_trials=2, workers=1)

@@ -148,20 +148,8 @@ def _init_worker(scene_path: str) -> None:
 
 
 def _run_shard(shard_path: str, jobs: list[tuple[int, int, int, int]], cells: dict, meta: dict) -> int:
-    recs = []
-    for job, pid, _k, seed in jobs:
-        recs.append((job, pid, seed, _RUNNER.fly_path(cells[pid], seed)))
-    lengths = np.array([len(r.path) for *_, r in recs])
-    t = Trials(
-        job=np.array([j for j, *_ in recs], dtype=np.int64),
-        path_id=np.array([p for _, p, *_ in recs], dtype=np.int64),
-        seed=np.array([s for _, _, s, _ in recs], dtype=np.int64),
-        fail=np.array([-1 if r.failed_state is None else r.failed_state for *_, r in recs], dtype=np.int64),
-        reason=np.array([r.failure_reason or "" for *_, r in recs]),
-        length=lengths,
-        cells=np.concatenate([r.path for *_, r in recs]).astype(np.int64),
-        features=np.concatenate([r.features for *_, r in recs]).astype(np.float64),
-    )
+    recs = [_RUNNER.fly_path(cells[pid], seed) for _job, pid, _k, seed in jobs]
+    t = Trials.from_records([j[0] for j in jobs], [j[1] for j in jobs], [j[3] for j in jobs], recs)
     write_shard(Path(shard_path), t, meta)
     return len(recs)
 

@@ -100,13 +100,13 @@ class FitConfig:
 def trial_batch(trials: Trials, causes: dict, names: tuple[str, ...] = tuple(risk.FEATURE_NAMES),
                 transform=None) -> TrialBatch:
     """Trials as a padded :class:`TrialBatch` for the likelihood, with each failure's cause
-    set (``causes``: reason -> element names among ``names``). ``transform`` maps a trial's
-    (n, 6) feature rows to the (n, len(names)) rows of another element set (e.g. with an
-    extra traverse feature); None keeps the paper's six."""
+    set (``causes``: reason -> element names among ``names``). ``transform(features, cells)``
+    maps a trial's (n, 6) feature rows and (n, ndim) cells to the (n, len(names)) rows of
+    another element set (e.g. with an extra traverse feature); None keeps the paper's six."""
     col = {n: i for i, n in enumerate(names)}
     feats = [trials.trial_features(t) for t in range(len(trials))]
     if transform is not None:
-        feats = [transform(f) for f in feats]
+        feats = [transform(f, trials.trial_cells(t)) for t, f in enumerate(feats)]
     fails = [None if f < 0 else int(f) for f in trials.fail]
     cs = [[col[e] for e in causes[r]] if r in causes else None for r in trials.reason]
     return TrialBatch.from_trials(feats, fails, cs, n_features=len(names))

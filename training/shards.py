@@ -77,6 +77,24 @@ class Trials:
         )
 
     @classmethod
+    def from_records(cls, jobs, path_ids, seeds, records) -> Trials:
+        """Trials from flown :class:`envs.TrialRecord`-like records (``path``, ``features``,
+        ``failed_state``, ``failure_reason``), one per (job, path id, seed)."""
+        recs = list(records)
+        if not recs:
+            raise ShardError("no trials: the dataset is empty")
+        return cls(
+            job=np.asarray(jobs, dtype=np.int64),
+            path_id=np.asarray(path_ids, dtype=np.int64),
+            seed=np.asarray(seeds, dtype=np.int64),
+            fail=np.array([-1 if r.failed_state is None else r.failed_state for r in recs], dtype=np.int64),
+            reason=np.array([r.failure_reason or "" for r in recs]),
+            length=np.array([len(r.path) for r in recs], dtype=np.int64),
+            cells=np.concatenate([r.path for r in recs]).astype(np.int64),
+            features=np.concatenate([r.features for r in recs]).astype(np.float64),
+        )
+
+    @classmethod
     def concat(cls, parts: list[Trials]) -> Trials:
         if not parts:
             raise ShardError("no trials: the dataset is empty")

@@ -1,0 +1,221 @@
+"""Can a seventh element, or the planner's own trials, fix the calibration miss? ``python benchmarks/calibration_probe.py``.
+
+    python benchmarks/calibration_probe.py [--seeds 0 1 ...] [--models six span bend motion]
+        [--onpolicy N] [--onpolicy-seed 77] [--trials runs/trials/default]
+        [--results runs/evaluate/results.json] [--model runs/default/model.pt]
+
+A probe for the follow-up of issue 6, not part of the framework. It refits the learned risk
+on the trials of ``fit_risk.py`` once per fit seed and element set:
+
+* ``six``: the paper's six elements, the cause mapping of ``fit_risk.py``;
+* ``span``: the same plus a seventh, traverse element, the tether-contact span: path length
+  [cells] flown since the tether last had no contact, each state counting at least one cell
+  (0 while the tether is free);
+* ``bend``: the same plus the taut tether's total bend at its contacts [rad]
+  (:meth:`risk.TautTether.bend`): how far the cable wraps the edges, not only how many;
+* ``motion``: the same plus, in tether contact, how far from gentle the move is (turn [rad]
+  + step length beyond one cell [cells] + occlusion 1 - visibility; 0 without contact): the
+  contact and the motion together, which separate heads cannot express.
+
+With a seventh element, tether-contact failures point to the contact count and it.
+``--onpolicy N`` first flies each of the learned planner's planned paths in the results file
+N times (seeds from ``--onpolicy-seed``, a stream independent of evaluate's) and adds those
+trials to the fitting set: does more data on the very paths that are off fix them?
+
+Prints one JSON line. ``contact_hazards``: the per-state failure hazard of the states in
+tether contact beside the ``--model``'s mean state risk there, in the fit's training trials
+(gentle states, in full view with no turn and a minimum step, early or late in a contact
+span, and the rest) and per contact state of the learned planner's paths. Per model and
+seed: held-out ECE and Brier, and for every planned path of the results file the predicted
+risk, the observed failure rate's Wilson CI and the gap (0 = inside). ``summary``: per
+model, the spread over the seeds (ECE min / median / max, Brier and paths within 0.03
+min / max, each planned path's predicted risk min / max). ``onpolicy``: the added trials'
+failure rate per path. The seed only changes the heads' initialisation (the split is
+fit_risk's default), so the spread is the fit's own variability. Needs those two runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import envs
+import risk
+from risk.learned import LearnedRisk, fit_learned_risk
+from training.collect_trials import fly_paths, trial_seed
+from training.fit_risk import DEFAULT_CAUSES, load_plans, split_trials, trial_batch
+from training.metrics import brier, ci_gap, ece
+from training.shards import Trials, load_trials
+
+ROOT = Path(__file__).resolve().parents[1]
+EXTRA = {"span": "tether_contact_span", "bend": "tether_bend", "motion": "contact_motion"}
+ONPOLICY_PATH_ID = 1_000_000  # path ids of the added trials: past any plan's
+
+
+def contact_span(features: np.ndarray, resolution: float) -> np.ndarray:
+    """Per state, the path length [cells] flown since the tether last had no contact."""
+    f = np.asarray(features, float)
+    k_len, k_con = risk.FEATURE_NAMES.index("action_length"), risk.FEATURE_NAMES.index("tether_contacts")
+    step = np.maximum(f[:, k_len], resolution) / resolution
+    span = np.zeros(len(f))
+    for i in range(len(f)):
+        if f[i, k_con] > 0:
+            span[i] = step[i] + (span[i - 1] if i > 0 else 0.0)
+    return span
+
+
+def contact_motion(features: np.ndarray, resolution: float) -> np.ndarray:
+    """Per state in tether contact, how far from gentle the move is: turn [rad] + extra step
+    length [cells beyond one] + occlusion (1 - visibility); 0 without contact."""
+    f = np.asarray(features, float)
+    k = {n: risk.FEATURE_NAMES.index(n) for n in ("tether_contacts", "visibility", "turn", "action_length")}
+    m = f[:, k["turn"]] + np.maximum(f[:, k["action_length"]] / resolution - 1.0, 0.0) + (1.0 - f[:, k["visibility"]])
+    return np.where(f[:, k["tether_contacts"]] >= 1, m, 0.0)
+
+
+def extend(ctx: risk.FeatureContext, extra: str | None):
+    """A ``trial_batch`` transform: (n, 6) features and (n, ndim) cells -> (n, 6 or 7) rows."""
+    if extra is None:
+        return None
+    if extra == "motion":
+        return lambda f, cells: np.column_stack([f, contact_motion(f, ctx.grid.resolution)])
+    if extra == "span":
+        return lambda f, cells: np.column_stack([f, contact_span(f, ctx.grid.resolution)])
+    return lambda f, cells: np.column_stack([f, [ctx.tether.bend(s) for s in ctx.tether.run(cells)]])
+
+
+def onpolicy_trials(planned: list, n: int, seed: int, scene_path: str) -> tuple[Trials, dict]:
+    """The learned planner's planned paths flown ``n`` times each; their failure rates."""
+    own = [(label, path) for label, path, _ in planned if label.endswith("/risk_aware_learned")]
+    jobs = [(path.tolist(), trial_seed(seed, j, k)) for j, (_, path) in enumerate(own) for k in range(n)]
+    recs = fly_paths(scene_path, jobs, desc="on-policy trials")
+    ids = [ONPOLICY_PATH_ID + j for j in range(len(own)) for _ in range(n)]
+    rates = {label: round(float(np.mean([not r.success for r in recs[j * n:(j + 1) * n]])), 4)
+             for j, (label, _) in enumerate(own)}
+    return Trials.from_records(range(len(recs)), ids, [s for _, s in jobs], recs), rates
+
+
+def _gentle(f: np.ndarray, resolution: float) -> np.ndarray:
+    """Per state: in full view, no turn, a minimum axis step (the learned green path's contact states)."""
+    k = {n: risk.FEATURE_NAMES.index(n) for n in ("visibility", "turn", "action_length")}
+    return (f[:, k["visibility"]] >= 1.0) & (f[:, k["turn"]] < 1e-6) & (np.abs(f[:, k["action_length"]] - resolution) < 1e-6)
+
+
+def contact_hazards(ctx: risk.FeatureContext, trials: Trials, planned_results: dict, model=None) -> dict:
+    """Failure hazard (failures at the state / flights reaching it, all causes) of the states
+    with the taut tether in contact, beside the mean state risk of ``model`` (Eq. 2) there.
+    In ``trials`` (the fit's training paths) split into gentle states (see :func:`_gentle`)
+    early in a contact span (<= 2 cells), gentle ones later, and the rest; on each learned
+    planned path, per contact state (from its ``failed_states``)."""
+    kc, res = risk.FEATURE_NAMES.index("tether_contacts"), ctx.grid.resolution
+    groups: dict[str, list] = {"gentle_span_le2": [], "gentle_span_gt2": [], "other": []}
+    for t in range(len(trials)):
+        f = trials.trial_features(t)
+        reached = int(trials.fail[t]) + 1 if trials.fail[t] >= 0 else len(f)
+        gentle, span = _gentle(f, res), contact_span(f, res)
+        sr = risk.state_risk(model.risk(f)) if model is not None else np.full(len(f), np.nan)
+        for i in range(1, reached):
+            if f[i, kc] >= 1:
+                g = ("gentle_span_le2" if span[i] <= 2 else "gentle_span_gt2") if gentle[i] else "other"
+                groups[g].append((int(i == trials.fail[t]), sr[i]))
+    out: dict = {"trial_set": {
+        g: {"states": len(v), "hazard": round(float(np.mean([x for x, _ in v])), 4) if v else None,
+            "model_state_risk": round(float(np.mean([r for _, r in v])), 4) if v and model is not None else None}
+        for g, v in groups.items()}}
+    for task, per in planned_results.items():
+        d = per.get("risk_aware_learned")
+        if not d or not d.get("path"):
+            continue
+        f = risk.path_features(ctx, np.asarray(d["path"]))
+        gentle, span = _gentle(f, res), contact_span(f, res)
+        alive, rows = d["trials"], []
+        for i in range(len(f)):
+            fails = sum(s == i for s in d["failed_states"])
+            if f[i, kc] >= 1:
+                rows.append({"state": i, "gentle": bool(gentle[i]), "span_cells": round(float(span[i]), 2),
+                             "hazard": round(fails / max(alive, 1), 4), "model_state_risk": round(d["state_risk"][i], 4)})
+            alive -= fails
+        out[f"{task}/risk_aware_learned"] = rows
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", default=str(ROOT / "runs/trials/default"))
+    ap.add_argument("--results", default=str(ROOT / "runs/evaluate/results.json"))
+    ap.add_argument("--scene", default=str(ROOT / "configs/staircase.yaml"))
+    ap.add_argument("--model", default=str(ROOT / "runs/default/model.pt"), help="model for contact_hazards' state risk")
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(8)))
+    ap.add_argument("--models", nargs="+", default=["six", *EXTRA], choices=["six", *EXTRA])
+    ap.add_argument("--onpolicy", type=int, default=0, help="trials of each learned planned path added to the fit")
+    ap.add_argument("--onpolicy-seed", type=int, default=77)
+    a = ap.parse_args()
+    if a.onpolicy < 0:
+        raise SystemExit(f"error: --onpolicy must be >= 0, got {a.onpolicy}")
+    for f in (Path(a.trials) / "plan.json", Path(a.results)):
+        if not f.is_file():
+            raise SystemExit(f"error: {f} not found: run training/fit_risk.py and training/evaluate.py first")
+    scene = envs.Scene(envs.load_config(a.scene))
+    ctx = scene.feature_context
+    trials, _ = load_trials(Path(a.trials))
+    plans = load_plans(Path(a.trials))
+    results = json.loads(Path(a.results).read_text())
+    planned = [(f"{t}/{m}", np.asarray(d["path"]), d["failure_ci"])
+               for t, per in results["tasks"].items()
+               for m, d in per.items() if d.get("path")]
+    masks = list(split_trials(trials, plans, 0, 0.2))  # the split of fit_risk's default run
+    model = LearnedRisk.load(a.model) if Path(a.model).is_file() else None
+    out: dict = {"contact_hazards": contact_hazards(ctx, trials.select(masks[0] | masks[1]), results["tasks"], model)}
+    if a.onpolicy:
+        added, out["onpolicy"] = onpolicy_trials(planned, a.onpolicy, a.onpolicy_seed, a.scene)
+        n_old = len(trials)
+        trials = Trials.concat([trials, added])
+        masks = [np.concatenate([m, np.full(len(trials) - n_old, i == 0)]) for i, m in enumerate(masks)]
+    torch.set_num_threads(1)
+    for name in a.models:
+        extra = EXTRA.get(name)
+        names = tuple(risk.FEATURE_NAMES) + ((extra,) if extra else ())
+        causes = dict(DEFAULT_CAUSES, tether_contact=["tether_contacts", extra]) if extra else DEFAULT_CAUSES
+        transform = extend(ctx, name if extra else None)
+        tb, vb, eb = (trial_batch(trials.select(m), causes, names, transform) for m in masks)
+        for seed in a.seeds:
+            fit = fit_learned_risk(tb, vb, feature_names=names, seed=seed, max_epochs=300, patience=25)
+            with torch.no_grad():
+                pred = fit.model.path_risk(eb).numpy()
+            y = eb.failed.numpy().astype(float)
+            paths = {}
+            for label, path, ci in planned:
+                f = risk.path_features(ctx, path)
+                p = risk.path_risk(fit.model.risk(f if transform is None else transform(f, path)))
+                paths[label] = {"predicted": round(p, 3), "ci": [round(c, 3) for c in ci], "gap": round(ci_gap(p, ci), 3)}
+            out[f"{name}/seed{seed}"] = {"ece": round(ece(pred, y), 4), "brier": round(brier(pred, y), 4),
+                                         "within_0.03": sum(abs(v["gap"]) <= 0.03 for v in paths.values()),
+                                         "paths": paths}
+    out["summary"] = summary(out, a.models, a.seeds)
+    print(json.dumps(out))
+
+
+def summary(out: dict, models: list[str], seeds: list[int]) -> dict:
+    """Per model, the spread of the per-seed results over ``seeds``."""
+    res = {}
+    for name in models:
+        runs = [out[f"{name}/seed{s}"] for s in seeds]
+        e = [r["ece"] for r in runs]
+        b = [r["brier"] for r in runs]
+        w = [r["within_0.03"] for r in runs]
+        res[name] = {
+            "ece": [min(e), round(float(np.median(e)), 4), max(e)],
+            "brier": [min(b), max(b)],
+            "within_0.03": [min(w), max(w)],
+            "predicted": {k: [min(r["paths"][k]["predicted"] for r in runs), max(r["paths"][k]["predicted"] for r in runs)]
+                          for k in runs[0]["paths"]},
+        }
+    return res
+
+
+if __name__ == "__main__":
+    main()
