@@ -1,7 +1,7 @@
 """Can a seventh element, or the planner's own trials, fix the calibration miss? ``python benchmarks/calibration_probe.py``.
 
     python benchmarks/calibration_probe.py [--seeds 0 1 ...] [--models six span bend motion]
-        [--onpolicy N] [--onpolicy-seed 77] [--trials runs/trials/default]
+        [--onpolicy N] [--descents N] [--onpolicy-seed 77] [--trials runs/trials/default]
         [--results runs/evaluate/results.json] [--model runs/default/model.pt]
 
 A probe for the follow-up of issue 6, not part of the framework. It refits the learned risk
@@ -21,6 +21,9 @@ With a seventh element, tether-contact failures point to the contact count and i
 ``--onpolicy N`` first flies each of the learned planner's planned paths in the results file
 N times (seeds from ``--onpolicy-seed``, a stream independent of evaluate's) and adds those
 trials to the fitting set: does more data on the very paths that are off fix them?
+``--descents N`` adds N flights of each straight descent elsewhere in the stairwell that
+meets the rail the way the learned green path does (:func:`gentle_descents`): does data on
+such contacts, not on that path, fix it?
 
 Prints one JSON line. ``contact_hazards``: the per-state failure hazard of the states in
 tether contact beside the ``--model``'s mean state risk there, in the fit's training trials
@@ -29,8 +32,8 @@ span, and the rest) and per contact state of the learned planner's paths. Per mo
 seed: held-out ECE and Brier, and for every planned path of the results file the predicted
 risk, the observed failure rate's Wilson CI and the gap (0 = inside). ``summary``: per
 model, the spread over the seeds (ECE min / median / max, Brier and paths within 0.03
-min / max, each planned path's predicted risk min / max). ``onpolicy``: the added trials'
-failure rate per path. The seed only changes the heads' initialisation (the split is
+min / max, each planned path's predicted risk min / max). ``onpolicy`` / ``descents``: per
+added path, its flights' failure rate and the share of its failures in tether contact. The seed only changes the heads' initialisation (the split is
 fit_risk's default), so the spread is the fit's own variability. Needs those two runs.
 """
 
@@ -54,6 +57,7 @@ from training.shards import Trials, load_trials
 ROOT = Path(__file__).resolve().parents[1]
 EXTRA = {"span": "tether_contact_span", "bend": "tether_bend", "motion": "contact_motion"}
 ONPOLICY_PATH_ID = 1_000_000  # path ids of the added trials: past any plan's
+DESCENT_PATH_ID = 2_000_000
 
 
 def contact_span(features: np.ndarray, resolution: float) -> np.ndarray:
@@ -88,15 +92,58 @@ def extend(ctx: risk.FeatureContext, extra: str | None):
     return lambda f, cells: np.column_stack([f, [ctx.tether.bend(s) for s in ctx.tether.run(cells)]])
 
 
-def onpolicy_trials(planned: list, n: int, seed: int, scene_path: str) -> tuple[Trials, dict]:
-    """The learned planner's planned paths flown ``n`` times each; their failure rates."""
-    own = [(label, path) for label, path, _ in planned if label.endswith("/risk_aware_learned")]
-    jobs = [(path.tolist(), trial_seed(seed, j, k)) for j, (_, path) in enumerate(own) for k in range(n)]
-    recs = fly_paths(scene_path, jobs, desc="on-policy trials")
-    ids = [ONPOLICY_PATH_ID + j for j in range(len(own)) for _ in range(n)]
-    rates = {label: round(float(np.mean([not r.success for r in recs[j * n:(j + 1) * n]])), 4)
-             for j, (label, _) in enumerate(own)}
+def added_trials(paths: list[tuple[str, np.ndarray]], n: int, seed: int, scene_path: str, first_id: int,
+                 desc: str) -> tuple[Trials, dict]:
+    """``paths`` (label, cells) flown ``n`` times each as extra fitting trials; per path the
+    failure rate and the share of the failures at a state with the tether in contact."""
+    jobs = [(path.tolist(), trial_seed(seed, j, k)) for j, (_, path) in enumerate(paths) for k in range(n)]
+    recs = fly_paths(scene_path, jobs, desc=desc)
+    ids = [first_id + j for j in range(len(paths)) for _ in range(n)]
+    kc = risk.FEATURE_NAMES.index("tether_contacts")
+    rates = {}
+    for j, (label, _) in enumerate(paths):
+        failed = [r for r in recs[j * n:(j + 1) * n] if not r.success]
+        in_contact = [r.features[r.failed_state, kc] >= 1 for r in failed]
+        rates[label] = {"failure_rate": round(len(failed) / n, 4),
+                        "failures_in_contact": round(float(np.mean(in_contact)), 4) if failed else None}
     return Trials.from_records(range(len(recs)), ids, [s for _, s in jobs], recs), rates
+
+
+def gentle_descents(ctx: risk.FeatureContext, start, avoid: list[np.ndarray], min_gentle: int = 4) -> list:
+    """Straight descents like the learned green path's, elsewhere: from ``start`` along x, then
+    y, at its height to a column (x, y), then straight down, cut 5 states after the taut
+    tether's first contact. Kept when at least ``min_gentle`` of its contact states are gentle
+    (:func:`_gentle`) and its column is more than one cell (4-neighbourhood) from every
+    contact state of the paths in ``avoid``."""
+    g, kc = ctx.grid, risk.FEATURE_NAMES.index("tether_contacts")
+    near = set()
+    for path in avoid:
+        f = risk.path_features(ctx, path)
+        for c in np.asarray(path)[f[:, kc] >= 1]:
+            near |= {(int(c[0]) + dx, int(c[1]) + dy) for dx, dy in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))}
+    x0, y0, z0 = (int(v) for v in start)
+    out = []
+    for xd in range(x0, g.shape[0]):
+        for yd in range(g.shape[1]):
+            if (xd, yd) in near:
+                continue
+            cells = [(x, y0, z0) for x in range(x0, xd + 1)]
+            step = 1 if yd > y0 else -1
+            cells += [(xd, y, z0) for y in range(y0 + step, yd + step, step)] if yd != y0 else []
+            cells += [(xd, yd, z) for z in range(z0 - 1, -1, -1)]
+            ok = [g.is_viable(np.asarray(c)) for c in cells]
+            cells = cells[: ok.index(False)] if False in ok else cells
+            if len(cells) < 4:
+                continue
+            f = risk.path_features(ctx, np.asarray(cells))
+            contact = f[:, kc] >= 1
+            if not contact.any():
+                continue
+            cut = min(len(cells), int(np.argmax(contact)) + 5)
+            f, cells = f[:cut], cells[:cut]
+            if int((f[:, kc] >= 1)[_gentle(f, g.resolution)].sum()) >= min_gentle:
+                out.append((f"column {xd},{yd}", np.asarray(cells)))
+    return out
 
 
 def _gentle(f: np.ndarray, resolution: float) -> np.ndarray:
@@ -152,10 +199,11 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(8)))
     ap.add_argument("--models", nargs="+", default=["six", *EXTRA], choices=["six", *EXTRA])
     ap.add_argument("--onpolicy", type=int, default=0, help="trials of each learned planned path added to the fit")
-    ap.add_argument("--onpolicy-seed", type=int, default=77)
+    ap.add_argument("--descents", type=int, default=0, help="trials of each gentle descent elsewhere added to the fit")
+    ap.add_argument("--onpolicy-seed", type=int, default=77, help="seeds the added trials (descents: this + 1)")
     a = ap.parse_args()
-    if a.onpolicy < 0:
-        raise SystemExit(f"error: --onpolicy must be >= 0, got {a.onpolicy}")
+    if a.onpolicy < 0 or a.descents < 0:
+        raise SystemExit(f"error: --onpolicy and --descents must be >= 0, got {a.onpolicy} and {a.descents}")
     for f in (Path(a.trials) / "plan.json", Path(a.results)):
         if not f.is_file():
             raise SystemExit(f"error: {f} not found: run training/fit_risk.py and training/evaluate.py first")
@@ -170,8 +218,15 @@ def main() -> None:
     masks = list(split_trials(trials, plans, 0, 0.2))  # the split of fit_risk's default run
     model = LearnedRisk.load(a.model) if Path(a.model).is_file() else None
     out: dict = {"contact_hazards": contact_hazards(ctx, trials.select(masks[0] | masks[1]), results["tasks"], model)}
+    own = [(label, path) for label, path, _ in planned if label.endswith("/risk_aware_learned")]
+    extra_sets = []
     if a.onpolicy:
-        added, out["onpolicy"] = onpolicy_trials(planned, a.onpolicy, a.onpolicy_seed, a.scene)
+        extra_sets.append(("onpolicy", own, a.onpolicy, a.onpolicy_seed, ONPOLICY_PATH_ID))
+    if a.descents:
+        descents = gentle_descents(ctx, scene.start_cell, [p for _, p in own])
+        extra_sets.append(("descents", descents, a.descents, a.onpolicy_seed + 1, DESCENT_PATH_ID))
+    for key, paths, n, seed, first_id in extra_sets:
+        added, out[key] = added_trials(paths, n, seed, a.scene, first_id, desc=f"{key} trials")
         n_old = len(trials)
         trials = Trials.concat([trials, added])
         masks = [np.concatenate([m, np.full(len(trials) - n_old, i == 0)]) for i, m in enumerate(masks)]
