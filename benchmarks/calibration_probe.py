@@ -219,11 +219,15 @@ def main() -> None:
     model = LearnedRisk.load(a.model) if Path(a.model).is_file() else None
     out: dict = {"contact_hazards": contact_hazards(ctx, trials.select(masks[0] | masks[1]), results["tasks"], model)}
     own = [(label, path) for label, path, _ in planned if label.endswith("/risk_aware_learned")]
+    if (a.onpolicy or a.descents) and not own:
+        raise SystemExit(f"error: {a.results} has no risk_aware_learned path to fly or to keep clear of")
     extra_sets = []
     if a.onpolicy:
         extra_sets.append(("onpolicy", own, a.onpolicy, a.onpolicy_seed, ONPOLICY_PATH_ID))
     if a.descents:
         descents = gentle_descents(ctx, scene.start_cell, [p for _, p in own])
+        if not descents:
+            raise SystemExit("error: no gentle descent in this scene is clear of the learned paths' contacts")
         extra_sets.append(("descents", descents, a.descents, a.onpolicy_seed + 1, DESCENT_PATH_ID))
     for key, paths, n, seed, first_id in extra_sets:
         added, out[key] = added_trials(paths, n, seed, a.scene, first_id, desc=f"{key} trials")
@@ -242,14 +246,14 @@ def main() -> None:
             with torch.no_grad():
                 pred = fit.model.path_risk(eb).numpy()
             y = eb.failed.numpy().astype(float)
-            paths = {}
+            scored = {}
             for label, path, ci in planned:
                 f = risk.path_features(ctx, path)
                 p = risk.path_risk(fit.model.risk(f if transform is None else transform(f, path)))
-                paths[label] = {"predicted": round(p, 3), "ci": [round(c, 3) for c in ci], "gap": round(ci_gap(p, ci), 3)}
+                scored[label] = {"predicted": round(p, 3), "ci": [round(c, 3) for c in ci], "gap": round(ci_gap(p, ci), 3)}
             out[f"{name}/seed{seed}"] = {"ece": round(ece(pred, y), 4), "brier": round(brier(pred, y), 4),
-                                         "within_0.03": sum(abs(v["gap"]) <= 0.03 for v in paths.values()),
-                                         "paths": paths}
+                                         "within_0.03": sum(abs(v["gap"]) <= 0.03 for v in scored.values()),
+                                         "paths": scored}
     out["summary"] = summary(out, a.models, a.seeds)
     print(json.dumps(out))
 

@@ -107,6 +107,8 @@ def test_trials_from_records_keeps_each_flight_and_its_states():
     assert list(Trials.concat([_trials(), t]).job) == [0, 1, 2, 4, 5]
     with pytest.raises(ShardError, match="empty"):
         Trials.from_records([], [], [], [])
+    with pytest.raises(ValueError, match="2 records need as many"):
+        Trials.from_records([4], [7, 8], [11, 12], recs)
 
 
 def _tiny(out, **kw):

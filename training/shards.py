@@ -80,9 +80,12 @@ class Trials:
     def from_records(cls, jobs, path_ids, seeds, records) -> Trials:
         """Trials from flown :class:`envs.TrialRecord`-like records (``path``, ``features``,
         ``failed_state``, ``failure_reason``), one per (job, path id, seed)."""
-        recs = list(records)
+        recs, jobs, path_ids, seeds = list(records), list(jobs), list(path_ids), list(seeds)
         if not recs:
             raise ShardError("no trials: the dataset is empty")
+        if not len(jobs) == len(path_ids) == len(seeds) == len(recs):
+            raise ValueError(f"{len(recs)} records need as many jobs, path ids and seeds, "
+                             f"got {len(jobs)}, {len(path_ids)} and {len(seeds)}")
         return cls(
             job=np.asarray(jobs, dtype=np.int64),
             path_id=np.asarray(path_ids, dtype=np.int64),
