@@ -96,6 +96,14 @@ def test_shard_round_trip_and_corruption(tmp_path):
         read_shard(tmp_path / "shard_09999.npz")
 
 
+def test_evaluate_readme_header_names_the_command_with_its_overrides():
+    from training.evaluate import parse as parse_eval
+
+    cfg, _, readme, cmd = parse_eval(["--readme", "trials=5", "methods=[rl]"])
+    assert readme and cfg.trials == 5 and cfg.methods == ["rl"]
+    assert cmd == "python training/evaluate.py trials=5 'methods=[rl]'"
+
+
 def test_trials_from_records_keeps_each_flight_and_its_states():
     from types import SimpleNamespace as R
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import sys
 import time
 from collections import Counter
@@ -231,7 +232,8 @@ def _summary(outcomes: list[dict]) -> dict:
             "failure_reasons": dict(Counter(o["reason"] for o in outcomes if not o["success"]))}
 
 
-def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, readme: bool = False) -> Path:
+def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, readme: bool = False,
+         readme_cmd: str = "python training/evaluate.py") -> Path:
     import envs
     from risk.learned import LearnedRisk
 
@@ -276,7 +278,7 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
     figures.eval_paths(out_dir / "paths.png", scene, results)
     figures.eval_failures(out_dir / "failures.png", scene, results)
     if readme:
-        update_readme(resolve("README.md"), table, cmd="python training/evaluate.py")
+        update_readme(resolve("README.md"), table, cmd=readme_cmd)
     return out_dir
 
 
@@ -334,13 +336,15 @@ def parse(argv: list[str] | None = None):
     a = ap.parse_args(argv)
     path = Path(a.config) if a.config else resolve("configs/evaluate.yaml")
     cfg = C.load_section(EvalConfig, path, "evaluate", C.parse_overrides(a.overrides))
-    return cfg, (Path(a.out) if a.out else None), a.readme
+    cmd = " ".join(["python training/evaluate.py", *([f"--config {a.config}"] if a.config else []),
+                    *(shlex.quote(o) if " " in o or "[" in o else o for o in a.overrides)])
+    return cfg, (Path(a.out) if a.out else None), a.readme, cmd
 
 
 if __name__ == "__main__":
     try:
-        cfg, out, readme = parse()
-        d = main(cfg, out, readme=readme)
+        cfg, out, readme, cmd = parse()
+        d = main(cfg, out, readme=readme, readme_cmd=cmd)
     except ValueError as e:
         sys.exit(f"error: {e}")
     print((d / "results.md").read_text())
