@@ -33,8 +33,9 @@ seed: held-out ECE and Brier, and for every planned path of the results file the
 risk, the observed failure rate's Wilson CI and the gap (0 = inside). ``summary``: per
 model, the spread over the seeds (ECE min / median / max, Brier and paths within 0.03
 min / max, each planned path's predicted risk min / max). ``onpolicy`` / ``descents``: per
-added path, its flights' failure rate and the share of its failures in tether contact. The seed only changes the heads' initialisation (the split is
-fit_risk's default), so the spread is the fit's own variability. Needs those two runs.
+added path, its flights' failure rate and the share of its failures in tether contact. The
+seed only changes the heads' initialisation (the split is fit_risk's default), so the spread
+is the fit's own variability. Needs those two runs.
 """
 
 from __future__ import annotations
@@ -72,13 +73,17 @@ def contact_span(features: np.ndarray, resolution: float) -> np.ndarray:
     return span
 
 
+def _motion(f: np.ndarray, resolution: float) -> np.ndarray:
+    """Per state, how far from gentle the move is: turn [rad] + step length off one axis cell
+    [cells] + occlusion (1 - visibility); 0 = in full view, no turn, a minimum axis step."""
+    k = {n: risk.FEATURE_NAMES.index(n) for n in ("visibility", "turn", "action_length")}
+    return f[:, k["turn"]] + np.abs(f[:, k["action_length"]] / resolution - 1.0) + (1.0 - f[:, k["visibility"]])
+
+
 def contact_motion(features: np.ndarray, resolution: float) -> np.ndarray:
-    """Per state in tether contact, how far from gentle the move is: turn [rad] + extra step
-    length [cells beyond one] + occlusion (1 - visibility); 0 without contact."""
+    """Per state in tether contact, :func:`_motion`; 0 without contact."""
     f = np.asarray(features, float)
-    k = {n: risk.FEATURE_NAMES.index(n) for n in ("tether_contacts", "visibility", "turn", "action_length")}
-    m = f[:, k["turn"]] + np.maximum(f[:, k["action_length"]] / resolution - 1.0, 0.0) + (1.0 - f[:, k["visibility"]])
-    return np.where(f[:, k["tether_contacts"]] >= 1, m, 0.0)
+    return np.where(f[:, risk.FEATURE_NAMES.index("tether_contacts")] >= 1, _motion(f, resolution), 0.0)
 
 
 def extend(ctx: risk.FeatureContext, extra: str | None):
@@ -148,8 +153,7 @@ def gentle_descents(ctx: risk.FeatureContext, start, avoid: list[np.ndarray], mi
 
 def _gentle(f: np.ndarray, resolution: float) -> np.ndarray:
     """Per state: in full view, no turn, a minimum axis step (the learned green path's contact states)."""
-    k = {n: risk.FEATURE_NAMES.index(n) for n in ("visibility", "turn", "action_length")}
-    return (f[:, k["visibility"]] >= 1.0) & (f[:, k["turn"]] < 1e-6) & (np.abs(f[:, k["action_length"]] - resolution) < 1e-6)
+    return _motion(f, resolution) < 1e-6
 
 
 def contact_hazards(ctx: risk.FeatureContext, trials: Trials, planned_results: dict, model=None) -> dict:

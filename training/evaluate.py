@@ -337,7 +337,7 @@ def parse(argv: list[str] | None = None):
     path = Path(a.config) if a.config else resolve("configs/evaluate.yaml")
     cfg = C.load_section(EvalConfig, path, "evaluate", C.parse_overrides(a.overrides))
     cmd = " ".join(["python training/evaluate.py", *([f"--config {a.config}"] if a.config else []),
-                    *(shlex.quote(o) if " " in o or "[" in o else o for o in a.overrides)])
+                    *map(shlex.quote, a.overrides)])
     return cfg, (Path(a.out) if a.out else None), a.readme, cmd
 
 
