@@ -25,8 +25,7 @@ from pathlib import Path
 import envs
 from risk.learned import LearnedRisk
 from training import config as C
-from training.collect_trials import trial_seed
-from training.evaluate import EvalConfig, _run_rl, score_path
+from training.evaluate import EvalConfig, _run_rl, score_path, task_seeds
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,13 +56,12 @@ def main(task: str, run: str, episodes: int, trials: int, results: Path, model_p
     planned = json.loads(Path(results).read_text())["tasks"].get(task, {}).get("risk_aware_learned", {}).get("path")
     if not planned:
         raise ValueError(f"{results} has no risk_aware_learned path for {task!r}")
-    ti = list(scene.viewpoint_cells).index(task)
-    eps = _run_rl(cfg, run, goal, [trial_seed(seed, ti, k) for k in range(episodes)], progress=True)
+    eps = _run_rl(cfg, run, goal, task_seeds(scene, task, seed, episodes), progress=True)
     won = Counter(tuple(map(tuple, e["cells"])) for e in eps if e["success"])
     out: dict = {"task": task, "run": run, "episodes": episodes, "successes": sum(e["success"] for e in eps),
                  "distinct_successful_paths": len(won), "trials": trials}
     model = LearnedRisk.load(model_path)
-    seeds = [trial_seed(seed + 1, ti, k) for k in range(trials)]
+    seeds = task_seeds(scene, task, seed + 1, trials)
     if won:
         path, n = won.most_common(1)[0]
         out["agent_path"] = _open_loop(cfg, scene, model, [list(c) for c in path], seeds, "agent path") | {"episodes": n}

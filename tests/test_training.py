@@ -225,6 +225,24 @@ def test_per_task_agent_config_and_goal_check():
             evaluate.check_task_agent({"goals": goals}, "red", (8, 2, 9), "runs/r")
 
 
+def test_task_seeds_depend_on_the_task_not_on_the_task_list():
+    """A task's trial seeds come from its name in the scene, so ``tasks=[red]`` flies the same
+    seeds as the red rows of the full table, and the default table keeps its streams."""
+    import envs
+    from training.collect_trials import trial_seed
+    from training.evaluate import task_seeds
+
+    scene = envs.Scene(envs.load_config(ROOT / "configs/staircase.yaml"))
+    assert list(scene.viewpoint_cells) == ["red", "green"]  # scene order is not the stream order
+    green, red = (task_seeds(scene, t, 1000, 5) for t in ("green", "red"))
+    assert green == [trial_seed(1000, 0, k) for k in range(5)]
+    assert red == [trial_seed(1000, 1, k) for k in range(5)]
+    assert not set(green) & set(red) and len(set(red)) == 5
+    assert task_seeds(scene, "red", 1000, 3) == red[:3] and task_seeds(scene, "red", 1001, 5) != red
+    with pytest.raises(ValueError, match="unknown task 'blue'"):
+        task_seeds(scene, "blue", 1000, 5)
+
+
 def _no_block(tmp_path):
     f = tmp_path / "plain.md"
     f.write_text("no markers\n")
@@ -271,13 +289,15 @@ def test_train_rl_resumes_from_checkpoint(tmp_path):
     other = C.load(train_rl.RLConfig, None, {**C.to_dict(cfg), "learning_rate": 1e-3})
     with pytest.raises(C.ConfigError, match="learning_rate"):
         train_rl.main(other, out=tmp_path, resume=True)  # another config: refuse to mix
-    longer = C.load(train_rl.RLConfig, None, {**C.to_dict(cfg), "total_timesteps": 96})
+    longer = C.load(train_rl.RLConfig, None, {**C.to_dict(cfg), "total_timesteps": 80})
     train_rl.main(longer, out=tmp_path, resume=True)
     info = json.loads((tmp_path / "train.json").read_text())
     assert info["resumed_from_steps"] == 64
     from stable_baselines3 import PPO
 
-    assert PPO.load(tmp_path / "model.zip", device="cpu").num_timesteps == 96
+    # PPO finishes its 32-step rollout: 80 asked, 96 taken, and train.json says so.
+    assert PPO.load(tmp_path / "model.zip", device="cpu").num_timesteps == 96 == info["env_steps"]
+    assert info["total_timesteps"] == 80 and 64 + train_rl.steps_to_run(longer, 80 - 64) == 96
 
 
 def _potential(dist: np.ndarray, cell, coef: float) -> float | None:

@@ -12,9 +12,10 @@ Per task (start -> each viewpoint), compares
   ``rl_per_task``: an agent trained on that task alone (``rl_task_runs``), greedy.
 
 Each planner path is flown ``trials`` times with different seeds; the agent runs as many
-episodes. Reported per method: success rate with a Wilson 95% CI, predicted path risk
-(Eq. 3 with the learned r_k) vs observed failure rate, failure-reason counts, compute cost
-(planning or inference time; training time). Writes ``results.json``, ``results.md`` and
+episodes, with the same seeds (``task_seeds``: one stream per task name). Reported per
+method: success rate with a Wilson 95% CI, predicted path risk (Eq. 3 with the learned r_k)
+vs observed failure rate, failure-reason counts, compute cost (planning or inference time;
+training time). Writes ``results.json``, ``results.md`` and
 figures (``paths.png``: paths coloured by state risk; ``failures.png``: where trials
 failed) to ``runs/<name>/`` or ``--out DIR``; ``--readme`` copies the table into README.md.
 """
@@ -40,7 +41,7 @@ from training import config as C
 from training.collect_trials import fly_paths, resolve, trial_seed
 from training.metrics import ci_gap, wilson_interval
 
-__all__ = ["EvalConfig", "main", "METHODS"]
+__all__ = ["EvalConfig", "main", "METHODS", "task_seeds"]
 
 METHODS = ("risk_aware_learned", "risk_aware_default", "additive", "shortest", "rl", "rl_stochastic", "rl_per_task")
 """``rl``: the agent's greedy (deterministic) policy; ``rl_stochastic``: the same agent sampling
@@ -67,7 +68,7 @@ class EvalConfig:
     trials: int = 200
     """Trials (episodes) per method and task."""
     seed: int = 1000
-    """Root seed of the trials (distinct from the training seeds)."""
+    """Root seed of the trials (distinct from the training seeds); see ``task_seeds``."""
     fit_run: str = "runs/default"
     """fit_risk.py output folder (model.pt)."""
     rl_run: str = "runs/rl"
@@ -232,6 +233,18 @@ def _summary(outcomes: list[dict]) -> dict:
             "failure_reasons": dict(Counter(o["reason"] for o in outcomes if not o["success"]))}
 
 
+def task_seeds(scene, task: str, seed: int, n: int) -> list[int]:
+    """Seeds of the ``n`` trials (episodes) of viewpoint ``task``: stream ``j`` of root
+    ``seed``, ``j`` the task's index among the scene's viewpoint names in sorted order. Every
+    method of a task flies the same seeds, and a task draws the same seeds whichever other
+    tasks are evaluated with it (``tasks=[red]`` reproduces the red rows of the full table)."""
+    names = sorted(scene.viewpoint_cells)
+    if task not in names:
+        raise ValueError(f"unknown task {task!r}; viewpoints: {names}")
+    j = names.index(task)
+    return [trial_seed(seed, j, k) for k in range(n)]
+
+
 def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, readme: bool = False,
          readme_cmd: str = "python training/evaluate.py") -> Path:
     import envs
@@ -245,11 +258,9 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
     model = LearnedRisk.load(model_file)
     start = scene.start_cell
     results: dict = {"tasks": {}, "config": C.to_dict(cfg)}
-    for ti, task in enumerate(cfg.tasks):
-        if task not in scene.viewpoint_cells:
-            raise ValueError(f"unknown task {task!r}; viewpoints: {sorted(scene.viewpoint_cells)}")
+    for task in cfg.tasks:
+        seeds = task_seeds(scene, task, cfg.seed, cfg.trials)  # refuses an unknown task
         goal = scene.viewpoint_cells[task]
-        seeds = [trial_seed(cfg.seed, ti, k) for k in range(cfg.trials)]
         task_res = {}
         for method in cfg.methods:
             if method in RL_METHODS:
