@@ -33,6 +33,8 @@ from training.collect_trials import resolve
 __all__ = ["RLConfig", "TaskWrapper", "GoalShaping", "geodesic_distance", "shaping_coef", "make_env", "main"]
 
 ALGOS = ("ppo", "dqn")
+DQN_TRAIN_FREQ = 4
+"""DQN: env steps per env between gradient updates (SB3's default, passed explicitly)."""
 
 
 @dataclass
@@ -273,6 +275,14 @@ class _Progress:
         return P()
 
 
+def steps_to_run(cfg: RLConfig, remaining: int) -> int:
+    """Env steps SB3 takes to learn ``remaining`` more: it collects whole rollouts, PPO's of
+    ``n_steps`` per env and DQN's of its ``train_freq`` (4) per env, so it stops at the first
+    whole rollout at or past the target (100,352 for PPO's 100,000 at 256 x 2)."""
+    chunk = cfg.n_envs * (cfg.n_steps if cfg.algo == "ppo" else DQN_TRAIN_FREQ)
+    return -(-max(0, remaining) // chunk) * chunk
+
+
 def shaping_coef(cfg: RLConfig, steps: int) -> float:
     """Shaping weight after ``steps`` env steps: ``cfg.shaping`` decaying linearly to 0 at
     ``cfg.shaping_until * cfg.total_timesteps``. A function of the step count and the
@@ -380,13 +390,14 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False) -> 
     elif cfg.algo == "ppo":
         model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, ent_coef=cfg.ent_coef, **common)
     else:
-        model = DQN("MlpPolicy", venv, batch_size=cfg.batch_size, learning_starts=min(1000, cfg.total_timesteps // 4),
+        model = DQN("MlpPolicy", venv, batch_size=cfg.batch_size, train_freq=DQN_TRAIN_FREQ,
+                    learning_starts=min(1000, cfg.total_timesteps // 4),
                     **common)
     curve: list[tuple] = []  # (env steps, success rate, progress)
     curve_file = out_dir / "learning_curve.json"
     if ckpt is not None and curve_file.is_file():  # a resumed run keeps the curve of its earlier part
         curve += [tuple(p) for p in json.loads(curve_file.read_text()) if p[0] <= done]
-    callbacks = [_Progress(cfg.total_timesteps, done), _Curve(curve, curve_file)]
+    callbacks = [_Progress(done + steps_to_run(cfg, cfg.total_timesteps - done), done), _Curve(curve, curve_file)]
     if cfg.shaping > 0:
         callbacks.append(_Anneal(cfg))
     if cfg.checkpoint_every:
@@ -401,7 +412,8 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False) -> 
     tmp = out_dir / "model.tmp.zip"
     model.save(tmp)
     os.replace(tmp, out_dir / "model.zip")
-    info = {"algo": cfg.algo, "total_timesteps": cfg.total_timesteps, "train_seconds": seconds,
+    info = {"algo": cfg.algo, "total_timesteps": cfg.total_timesteps, "env_steps": int(model.num_timesteps),
+            "train_seconds": seconds,
             "resumed_from_steps": done,
             "goals": [list(g) for g in goals]}
     (out_dir / "train.json").write_text(json.dumps(info, indent=2))
