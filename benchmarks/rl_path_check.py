@@ -48,15 +48,14 @@ def main(task: str, run: str, episodes: int, trials: int, results: Path, model_p
     for f in (results, model_path):
         if not Path(f).is_file():
             raise ValueError(f"{f} not found: run fit_risk.py and evaluate.py first")
-    cfg = C.load(EvalConfig, None, {"tasks": [task], "rl_run": run})
+    cfg = C.load(EvalConfig, None, {"tasks": [task], "methods": ["rl"], "rl_run": run})  # the agent in --run
     scene = envs.Scene(envs.load_config(ROOT / cfg.scene))
-    if task not in scene.viewpoint_cells:
-        raise ValueError(f"unknown task {task!r}; viewpoints: {sorted(scene.viewpoint_cells)}")
+    episode_seeds = task_seeds(scene, task, seed, episodes)  # refuses an unknown task
     goal = scene.viewpoint_cells[task]
     planned = json.loads(Path(results).read_text())["tasks"].get(task, {}).get("risk_aware_learned", {}).get("path")
     if not planned:
         raise ValueError(f"{results} has no risk_aware_learned path for {task!r}")
-    eps = _run_rl(cfg, run, goal, task_seeds(scene, task, seed, episodes), progress=True)
+    eps = _run_rl(cfg, run, goal, episode_seeds, progress=True)
     won = Counter(tuple(map(tuple, e["cells"])) for e in eps if e["success"])
     out: dict = {"task": task, "run": run, "episodes": episodes, "successes": sum(e["success"] for e in eps),
                  "distinct_successful_paths": len(won), "trials": trials}

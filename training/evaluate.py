@@ -15,9 +15,9 @@ Each planner path is flown ``trials`` times with different seeds; the agent runs
 episodes, with the same seeds (``task_seeds``: one stream per task name). Reported per
 method: success rate with a Wilson 95% CI, predicted path risk (Eq. 3 with the learned r_k)
 vs observed failure rate, failure-reason counts, compute cost (planning or inference time;
-training time). Writes ``results.json``, ``results.md`` and
-figures (``paths.png``: paths coloured by state risk; ``failures.png``: where trials
-failed) to ``runs/<name>/`` or ``--out DIR``; ``--readme`` copies the table into README.md.
+training time). Writes ``results.json``, ``results.md`` and figures (``paths.png``: paths
+coloured by state risk; ``failures.png``: where trials failed) to ``runs/<name>/`` or
+``--out DIR``; ``--readme`` copies the table into README.md.
 """
 
 from __future__ import annotations
