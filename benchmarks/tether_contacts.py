@@ -63,7 +63,7 @@ def _fly(jobs: list[tuple[list, int]]) -> list[list[tuple[int, float, float, flo
     return out
 
 
-def _fly_all(jobs: list[tuple[list, int]], workers: int) -> list:
+def fly_all(jobs: list[tuple[list, int]], workers: int) -> list:
     chunks = [jobs[w::workers] for w in range(workers)]
     with Pool(workers) as pool:
         flown = pool.map(_fly, chunks)
@@ -137,7 +137,7 @@ def main(n_paths: int = 150, workers: int = 2, seed: int = 0, results: Path | No
     conn = scene.cfg.grid.connectivity
     paths = [np.asarray(random_path(ctx, scene.start_cell, goals, conn, rng, FAMILIES[i % len(FAMILIES)], max_states=20))
              for i in range(n_paths)]
-    flown = _fly_all([(p.tolist(), trial_seed(seed, i, 0)) for i, p in enumerate(paths)], workers)
+    flown = fly_all([(p.tolist(), trial_seed(seed, i, 0)) for i, p in enumerate(paths)], workers)
     uav_ctx = risk.FeatureContext(ctx.grid, camera=ctx.camera, anchor=ctx.anchor)
     out: dict = {
         "paths": n_paths,
@@ -150,7 +150,7 @@ def main(n_paths: int = 150, workers: int = 2, seed: int = 0, results: Path | No
                    for t, per in json.loads(Path(results).read_text())["tasks"].items()
                    for m, d in per.items() if d.get("path")]
         jobs = [(p.tolist(), trial_seed(seed + 1, j, k)) for j, (_, p) in enumerate(planned) for k in range(planned_trials)]
-        flown_p = _fly_all(jobs, workers)
+        flown_p = fly_all(jobs, workers)
         for j, (label, p) in enumerate(planned):
             runs = flown_p[j * planned_trials : (j + 1) * planned_trials]
             out["exposure"][label] = exposure(ctx, [p] * planned_trials, runs, model)

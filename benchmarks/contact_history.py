@@ -1,0 +1,160 @@
+"""Does the way a path reaches a tether contact change the hazard there? ``python benchmarks/contact_history.py``.
+
+    python benchmarks/contact_history.py [--task green] [--trials 200] [--workers 2] [--seed 55]
+        [--results runs/evaluate/results.json] [--trial-dir runs/trials/default]
+        [--model runs/default/model.pt]
+
+A probe for the calibration miss of issue 6. The learned planner's path of ``--task`` (from
+``evaluate.py``'s results) and every distinct path of the fit's plan (``plan.json`` of
+``fit_risk.py``'s trial folder) that has the tether in contact at two or more of the same
+cells are each flown ``--trials`` times, with seeds from ``--seed`` (a stream of its own).
+Per path: its plan ids and family, the move into its first contact state (turn [rad], step
+[m]), the failure rate, and per shared contact cell (and pooled over them) the per-state
+hazard (failures at that state / flights reaching it), the mean cable exposure of the move
+into it (``MoveResult.link_seconds`` [link s]) and the ``--model``'s state risk there.
+Beside them, the fit's own trials of those plan paths at the same cells (``fit_trials``):
+the data the model was fitted to. Same cells, same features, different approaches: if the
+hazards agree cell by cell, the path's history does not explain the model's error on it.
+
+Last line: JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from tether_contacts import fly_all  # the script folder is on sys.path
+
+import envs
+import risk
+from risk.learned import LearnedRisk
+from training.collect_trials import trial_seed
+from training.shards import load_trials
+
+ROOT = Path(__file__).resolve().parents[1]
+K_CONTACTS = risk.FEATURE_NAMES.index("tether_contacts")
+K_TURN = risk.FEATURE_NAMES.index("turn")
+K_STEP = risk.FEATURE_NAMES.index("action_length")
+
+
+def contact_cells(ctx: risk.FeatureContext, cells: np.ndarray) -> dict[tuple[int, ...], int]:
+    """State index of each cell where the taut tether has a contact (first visit)."""
+    f = risk.path_features(ctx, cells)
+    out: dict[tuple[int, ...], int] = {}
+    for i in np.flatnonzero(f[:, K_CONTACTS] >= 1):
+        out.setdefault(tuple(int(v) for v in cells[i]), int(i))
+    return out
+
+
+def sharing_paths(ctx, planned: np.ndarray, plans: dict) -> list[dict]:
+    """Distinct plan paths in contact at >= 2 of the planned path's contact cells."""
+    mine = set(contact_cells(ctx, planned))
+    by_cells: dict[tuple, dict] = {}
+    for pid, plan in sorted(plans.items()):
+        cells = np.asarray(plan["cells"])
+        shared = mine & set(contact_cells(ctx, cells))
+        if len(shared) < 2:
+            continue
+        key = tuple(map(tuple, cells.tolist()))
+        entry = by_cells.setdefault(key, {"plan_ids": [], "family": plan["family"], "cells": cells})
+        entry["plan_ids"].append(int(pid))
+    return list(by_cells.values())
+
+
+def hazards(ctx, cells: np.ndarray, runs: list, shared: set, model) -> dict:
+    """Per shared contact cell: flights reaching it, failing there, hazard, exposure, model r."""
+    at = contact_cells(ctx, cells)
+    r = model.risk(risk.path_features(ctx, cells)).sum(axis=1) if model is not None else None
+    out = {}
+    for cell in sorted(shared):
+        i = at[cell]
+        reached = [m for m in runs if len(m) >= i]  # m[i - 1] is the move into state i
+        failed = sum(m[i - 1][-1] is not None for m in reached)
+        out[",".join(map(str, cell))] = {
+            "state": i, "reached": len(reached), "failed": failed,
+            "hazard": round(failed / len(reached), 4) if reached else None,
+            "link_s": round(float(np.mean([m[i - 1][3] for m in reached])), 3) if reached else None,
+            "model_state_risk": round(float(r[i]), 4) if r is not None else None,
+        }
+    return out
+
+
+def fit_trials(ctx, trial_dir: Path, paths: list[dict], shared: set) -> dict:
+    """The fit's trials of those plan paths: states at the shared contact cells, failures there."""
+    trials, _ = load_trials(trial_dir)
+    ids = {pid for p in paths for pid in p["plan_ids"]}
+    states = failed = 0
+    for t in np.flatnonzero(np.isin(trials.path_id, list(ids))):
+        cells = trials.trial_cells(int(t))
+        last = int(trials.fail[t]) if trials.fail[t] >= 0 else len(cells) - 1
+        for cell, i in contact_cells(ctx, cells).items():
+            if cell in shared and i <= last:
+                states += 1
+                failed += int(i == trials.fail[t])
+    return {"trials": int(np.isin(trials.path_id, list(ids)).sum()), "states": states, "failed": failed,
+            "hazard": round(failed / states, 4) if states else None}
+
+
+def main(task: str = "green", n: int = 200, workers: int = 2, seed: int = 55,
+         results: Path = ROOT / "runs/evaluate/results.json", trial_dir: Path = ROOT / "runs/trials/default",
+         model_path: Path | None = ROOT / "runs/default/model.pt") -> dict:
+    if n < 1 or workers < 1:
+        raise ValueError("--trials and --workers must be >= 1")
+    for f in (Path(results), Path(trial_dir) / "plan.json"):
+        if not f.is_file():
+            raise FileNotFoundError(f"{f} not found: run training/fit_risk.py and training/evaluate.py first")
+    tasks = json.loads(Path(results).read_text())["tasks"]
+    d = tasks.get(task, {}).get("risk_aware_learned")
+    if not d or not d.get("path"):
+        raise ValueError(f"{results} has no risk_aware_learned path for task {task!r}; tasks: {sorted(tasks)}")
+    scene = envs.Scene(envs.load_config())
+    ctx = scene.feature_context
+    model = LearnedRisk.load(model_path) if model_path is not None and Path(model_path).is_file() else None
+    planned = np.asarray(d["path"])
+    plans = json.loads((Path(trial_dir) / "plan.json").read_text())["paths"]
+    others = sharing_paths(ctx, planned, {p["path_id"]: p for p in plans})
+    shared = set(contact_cells(ctx, planned))
+    paths = [{"plan_ids": [], "family": f"planned:{task}", "cells": planned}, *others]
+    jobs = [(p["cells"].tolist(), trial_seed(seed, j, k)) for j, p in enumerate(paths) for k in range(n)]
+    flown = fly_all(jobs, workers)
+    out: dict = {"task": task, "trials": n, "seed": seed, "paths": []}
+    for j, p in enumerate(paths):
+        runs = flown[j * n : (j + 1) * n]
+        cells = p["cells"]
+        f = risk.path_features(ctx, cells)
+        first = min(contact_cells(ctx, cells).values())
+        mine = shared & set(contact_cells(ctx, cells))
+        per_cell = hazards(ctx, cells, runs, mine, model)
+        reached, failed = (sum(c[k] for c in per_cell.values()) for k in ("reached", "failed"))
+        out["paths"].append({
+            "plan_ids": p["plan_ids"], "family": p["family"],
+            "entry": {"state": first, "turn_rad": round(float(f[first, K_TURN]), 3),
+                      "step_m": round(float(f[first, K_STEP]), 3)},
+            "failure_rate": round(sum(not m or m[-1][-1] is not None for m in runs) / n, 4),
+            "shared_cells": per_cell,
+            "shared_pooled": {"reached": reached, "failed": failed, "hazard": round(failed / max(reached, 1), 4),
+                              "model_state_risk": round(float(np.mean([c["model_state_risk"] for c in per_cell.values()])), 4)
+                              if model is not None else None},
+        })
+    out["fit_trials"] = fit_trials(ctx, Path(trial_dir), others, shared)
+    return out
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--task", default="green")
+    ap.add_argument("--trials", type=int, default=200)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=55)
+    ap.add_argument("--results", type=Path, default=ROOT / "runs/evaluate/results.json")
+    ap.add_argument("--trial-dir", type=Path, default=ROOT / "runs/trials/default")
+    ap.add_argument("--model", type=Path, default=ROOT / "runs/default/model.pt")
+    a = ap.parse_args()
+    try:
+        res = main(a.task, a.trials, a.workers, a.seed, a.results, a.trial_dir, a.model)
+    except (ValueError, FileNotFoundError) as e:
+        raise SystemExit(f"error: {e}") from None
+    print(json.dumps(res))
