@@ -119,7 +119,7 @@ def main(task: str = "green", n: int = 200, workers: int = 2, seed: int = 55,
     shared = set(contact_cells(ctx, planned))
     paths = [{"plan_ids": [], "family": f"planned:{task}", "cells": planned}, *others]
     jobs = [(p["cells"].tolist(), trial_seed(seed, j, k)) for j, p in enumerate(paths) for k in range(n)]
-    flown = fly_all(jobs, workers)
+    flown = fly_all(jobs, workers, f"{len(paths)} paths x {n}")
     out: dict = {"task": task, "trials": n, "seed": seed, "paths": []}
     for j, p in enumerate(paths):
         runs = flown[j * n : (j + 1) * n]

@@ -31,6 +31,7 @@ from multiprocessing import Pool
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 import envs
 import risk
@@ -63,14 +64,16 @@ def _fly(jobs: list[tuple[list, int]]) -> list[list[tuple[int, float, float, flo
     return out
 
 
-def fly_all(jobs: list[tuple[list, int]], workers: int) -> list:
-    chunks = [jobs[w::workers] for w in range(workers)]
-    with Pool(workers) as pool:
-        flown = pool.map(_fly, chunks)
-    out: list = [None] * len(jobs)
-    for w, res in enumerate(flown):
-        for j, moves in zip(range(w, len(jobs), workers), res):
-            out[j] = moves
+def fly_all(jobs: list[tuple[list, int]], workers: int, desc: str = "flights") -> list:
+    """``_fly`` over ``jobs`` (cells, seed) on ``workers`` processes, in order, with a
+    progress bar. Each flight is seeded by its own job, so the chunking does not change it."""
+    size = max(1, min(25, -(-len(jobs) // workers)))
+    chunks = [jobs[i : i + size] for i in range(0, len(jobs), size)]
+    out: list = []
+    with Pool(workers) as pool, tqdm(total=len(jobs), desc=desc, unit="flight") as bar:
+        for res in pool.imap(_fly, chunks):
+            out.extend(res)
+            bar.update(len(res))
     return out
 
 
@@ -137,7 +140,7 @@ def main(n_paths: int = 150, workers: int = 2, seed: int = 0, results: Path | No
     conn = scene.cfg.grid.connectivity
     paths = [np.asarray(random_path(ctx, scene.start_cell, goals, conn, rng, FAMILIES[i % len(FAMILIES)], max_states=20))
              for i in range(n_paths)]
-    flown = fly_all([(p.tolist(), trial_seed(seed, i, 0)) for i, p in enumerate(paths)], workers)
+    flown = fly_all([(p.tolist(), trial_seed(seed, i, 0)) for i, p in enumerate(paths)], workers, "training-like paths")
     uav_ctx = risk.FeatureContext(ctx.grid, camera=ctx.camera, anchor=ctx.anchor)
     out: dict = {
         "paths": n_paths,
@@ -150,7 +153,7 @@ def main(n_paths: int = 150, workers: int = 2, seed: int = 0, results: Path | No
                    for t, per in json.loads(Path(results).read_text())["tasks"].items()
                    for m, d in per.items() if d.get("path")]
         jobs = [(p.tolist(), trial_seed(seed + 1, j, k)) for j, (_, p) in enumerate(planned) for k in range(planned_trials)]
-        flown_p = fly_all(jobs, workers)
+        flown_p = fly_all(jobs, workers, "planned paths")
         for j, (label, p) in enumerate(planned):
             runs = flown_p[j * planned_trials : (j + 1) * planned_trials]
             out["exposure"][label] = exposure(ctx, [p] * planned_trials, runs, model)
