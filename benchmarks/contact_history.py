@@ -40,34 +40,31 @@ K_TURN = risk.FEATURE_NAMES.index("turn")
 K_STEP = risk.FEATURE_NAMES.index("action_length")
 
 
-def contact_cells(ctx: risk.FeatureContext, cells: np.ndarray) -> dict[tuple[int, ...], int]:
+def contact_cells(cells: np.ndarray, features: np.ndarray) -> dict[tuple[int, ...], int]:
     """State index of each cell where the taut tether has a contact (first visit)."""
-    f = risk.path_features(ctx, cells)
     out: dict[tuple[int, ...], int] = {}
-    for i in np.flatnonzero(f[:, K_CONTACTS] >= 1):
+    for i in np.flatnonzero(features[:, K_CONTACTS] >= 1):
         out.setdefault(tuple(int(v) for v in cells[i]), int(i))
     return out
 
 
-def sharing_paths(ctx, planned: np.ndarray, plans: dict) -> list[dict]:
-    """Distinct plan paths in contact at >= 2 of the planned path's contact cells."""
-    mine = set(contact_cells(ctx, planned))
+def sharing_paths(ctx, mine: set, plans: list[dict]) -> list[dict]:
+    """Distinct plan paths in contact at >= 2 of the cells in ``mine``, with their features."""
     by_cells: dict[tuple, dict] = {}
-    for pid, plan in sorted(plans.items()):
+    for plan in sorted(plans, key=lambda p: p["path_id"]):
         cells = np.asarray(plan["cells"])
-        shared = mine & set(contact_cells(ctx, cells))
-        if len(shared) < 2:
+        f = risk.path_features(ctx, cells)
+        if len(mine & set(contact_cells(cells, f))) < 2:
             continue
-        key = tuple(map(tuple, cells.tolist()))
-        entry = by_cells.setdefault(key, {"plan_ids": [], "family": plan["family"], "cells": cells})
-        entry["plan_ids"].append(int(pid))
+        entry = by_cells.setdefault(tuple(map(tuple, cells.tolist())),
+                                    {"plan_ids": [], "family": plan["family"], "cells": cells, "features": f})
+        entry["plan_ids"].append(int(plan["path_id"]))
     return list(by_cells.values())
 
 
-def hazards(ctx, cells: np.ndarray, runs: list, shared: set, model) -> dict:
-    """Per shared contact cell: flights reaching it, failing there, hazard, exposure, model r."""
-    at = contact_cells(ctx, cells)
-    r = model.risk(risk.path_features(ctx, cells)).sum(axis=1) if model is not None else None
+def hazards(at: dict, shared: set, runs: list, state_risk: np.ndarray | None) -> dict:
+    """Per shared contact cell (state index from ``at``): flights reaching it, failing there,
+    hazard, exposure, model state risk."""
     out = {}
     for cell in sorted(shared):
         i = at[cell]
@@ -77,24 +74,24 @@ def hazards(ctx, cells: np.ndarray, runs: list, shared: set, model) -> dict:
             "state": i, "reached": len(reached), "failed": failed,
             "hazard": round(failed / len(reached), 4) if reached else None,
             "link_s": round(float(np.mean([m[i - 1][3] for m in reached])), 3) if reached else None,
-            "model_state_risk": round(float(r[i]), 4) if r is not None else None,
+            "model_state_risk": round(float(state_risk[i]), 4) if state_risk is not None else None,
         }
     return out
 
 
-def fit_trials(ctx, trial_dir: Path, paths: list[dict], shared: set) -> dict:
-    """The fit's trials of those plan paths: states at the shared contact cells, failures there."""
+def fit_trials(trial_dir: Path, plan_ids: set, shared: set) -> dict:
+    """The fit's trials of those plan paths (their stored features): states at the shared
+    contact cells, failures there."""
     trials, _ = load_trials(trial_dir)
-    ids = {pid for p in paths for pid in p["plan_ids"]}
+    picked = np.flatnonzero(np.isin(trials.path_id, sorted(plan_ids)))
     states = failed = 0
-    for t in np.flatnonzero(np.isin(trials.path_id, list(ids))):
-        cells = trials.trial_cells(int(t))
-        last = int(trials.fail[t]) if trials.fail[t] >= 0 else len(cells) - 1
-        for cell, i in contact_cells(ctx, cells).items():
-            if cell in shared and i <= last:
+    for t in picked:
+        fail = int(trials.fail[t])
+        for cell, i in contact_cells(trials.trial_cells(int(t)), trials.trial_features(int(t))).items():
+            if cell in shared and (fail < 0 or i <= fail):
                 states += 1
-                failed += int(i == trials.fail[t])
-    return {"trials": int(np.isin(trials.path_id, list(ids)).sum()), "states": states, "failed": failed,
+                failed += int(i == fail)
+    return {"trials": len(picked), "states": states, "failed": failed,
             "hazard": round(failed / states, 4) if states else None}
 
 
@@ -110,25 +107,26 @@ def main(task: str = "green", n: int = 200, workers: int = 2, seed: int = 55,
     d = tasks.get(task, {}).get("risk_aware_learned")
     if not d or not d.get("path"):
         raise ValueError(f"{results} has no risk_aware_learned path for task {task!r}; tasks: {sorted(tasks)}")
-    scene = envs.Scene(envs.load_config())
-    ctx = scene.feature_context
+    ctx = envs.Scene(envs.load_config()).feature_context
     model = LearnedRisk.load(model_path) if model_path is not None and Path(model_path).is_file() else None
     planned = np.asarray(d["path"])
-    plans = json.loads((Path(trial_dir) / "plan.json").read_text())["paths"]
-    others = sharing_paths(ctx, planned, {p["path_id"]: p for p in plans})
-    shared = set(contact_cells(ctx, planned))
-    paths = [{"plan_ids": [], "family": f"planned:{task}", "cells": planned}, *others]
+    f_planned = risk.path_features(ctx, planned)
+    shared = set(contact_cells(planned, f_planned))
+    if not shared:
+        raise ValueError(f"the learned planner's {task} path has no tether contact: nothing to compare")
+    others = sharing_paths(ctx, shared, json.loads((Path(trial_dir) / "plan.json").read_text())["paths"])
+    paths = [{"plan_ids": [], "family": f"planned:{task}", "cells": planned, "features": f_planned}, *others]
     jobs = [(p["cells"].tolist(), trial_seed(seed, j, k)) for j, p in enumerate(paths) for k in range(n)]
     flown = fly_all(jobs, workers, f"{len(paths)} paths x {n}")
     out: dict = {"task": task, "trials": n, "seed": seed, "paths": []}
     for j, p in enumerate(paths):
         runs = flown[j * n : (j + 1) * n]
-        cells = p["cells"]
-        f = risk.path_features(ctx, cells)
-        first = min(contact_cells(ctx, cells).values())
-        mine = shared & set(contact_cells(ctx, cells))
-        per_cell = hazards(ctx, cells, runs, mine, model)
+        f = p["features"]
+        at = contact_cells(p["cells"], f)
+        state_risk = model.risk(f).sum(axis=1) if model is not None else None
+        per_cell = hazards(at, shared & set(at), runs, state_risk)
         reached, failed = (sum(c[k] for c in per_cell.values()) for k in ("reached", "failed"))
+        first = min(at.values())
         out["paths"].append({
             "plan_ids": p["plan_ids"], "family": p["family"],
             "entry": {"state": first, "turn_rad": round(float(f[first, K_TURN]), 3),
@@ -139,7 +137,7 @@ def main(task: str = "green", n: int = 200, workers: int = 2, seed: int = 55,
                               "model_state_risk": round(float(np.mean([c["model_state_risk"] for c in per_cell.values()])), 4)
                               if model is not None else None},
         })
-    out["fit_trials"] = fit_trials(ctx, Path(trial_dir), others, shared)
+    out["fit_trials"] = fit_trials(Path(trial_dir), {i for p in others for i in p["plan_ids"]}, shared)
     return out
 
 
