@@ -44,14 +44,20 @@ def _grow(a, n):
 
 @njit(cache=True)
 def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goal,
-                          tcost0, last0, prev0, ncont0, max_labels, h):
+                          tcost0, last0, prev0, ncont0, max_labels, h, mclass, fidx, jcost0):
     """Label-setting A* (``h`` = consistent lower bound of the cost to go, 0 = Dijkstra); returns (status, goal label, parent, cell, cost, expansions, labels, sids).
+
+    Entering cell v by move j after move p, with contacts sid, costs ``loc[v] + act[p, j] +
+    tcost[sid][v] + jcost[sid][fidx[v] * M + mclass[p, j]]``: the joint elements' share,
+    over free cells only (``fidx``: padded cell -> index among the free cells) and M motion
+    classes; all zero without joint elements.
 
     status 0 = goal reached, 1 = unreachable, 2 = more than ``max_labels`` labels.
     """
     C = offsets.shape[0]
     B = C + 1
     n = free.shape[0]
+    M = jcost0.shape[0] // max(1, int(free.sum()))
     SMAX = 1 << 20
     # per tether id
     tcost = List()
@@ -59,7 +65,9 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
     last = List()
     prev = List()
     ncont = List()
+    jcost = List()
     tcost.append(tcost0)
+    jcost.append(jcost0)
     stay.append(np.zeros(n, np.int8))
     last.append(last0)
     prev.append(prev0)
@@ -125,11 +133,12 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
                 elif tk in trans:
                     nsid = trans[tk]
                 else:
-                    with objmode(nsid="int64", isnew="boolean", row="float64[::1]", la="float64[::1]",
-                                 pr="float64[::1]", nc="int64", indep="boolean"):
-                        nsid, isnew, row, la, pr, nc, indep = _resolve(sid, u, v)
+                    with objmode(nsid="int64", isnew="boolean", row="float64[::1]", jrow="float64[::1]",
+                                 la="float64[::1]", pr="float64[::1]", nc="int64", indep="boolean"):
+                        nsid, isnew, row, jrow, la, pr, nc, indep = _resolve(sid, u, v)
                     if isnew:
                         tcost.append(row)
+                        jcost.append(jrow)
                         stay.append(np.zeros(n, np.int8))
                         last.append(la)
                         prev.append(pr)
@@ -138,7 +147,7 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
                         trans_v[tv] = nsid
                     else:
                         trans[tk] = nsid
-            nd = cu + loc[v] + act[pm, j] + tcost[nsid][v]
+            nd = cu + loc[v] + act[pm, j] + tcost[nsid][v] + jcost[nsid][fidx[v] * M + mclass[pm, j]]
             key = ((v * B + j) * SMAX) + nsid
             if key in keymap:
                 t = keymap[key]

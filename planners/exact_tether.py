@@ -10,8 +10,13 @@ lower bound, see ``_TetherSearch.traverse_bound``) over these labels is then exa
 tether length and contacts as well.
 
 Fast path: the paper's elements (built-in locale/action tables + the two built-in tether
-elements sharing one memoising ``risk.TautTether``) run in the compiled loop of
-:mod:`planners._exact_core`. Any other traverse element offering
+elements sharing one memoising ``risk.TautTether``), and any ``risk.JointFeatureElement``
+on that tether, run in the compiled loop of :mod:`planners._exact_core`. A joint element
+reads the whole feature row of a state, (cell, incoming move, move before it, tether):
+the label (cell, incoming move, contacts) still fixes it, so the search stays exact. Its
+cost is tabulated per contact sequence, cell and *motion class* (the distinct pairs of
+action length and turn over (previous move, move)), when the contact sequence is first
+met. Any other traverse element offering
 ``initial/advance/value/key`` runs in the Python label search; one offering only
 ``__call__`` is keyed on its whole history (exact but exponential: tiny grids only).
 """
@@ -23,7 +28,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from risk import LogisticCurve, TetherState, TraverseFeatureElement
+from risk import (
+    JointFeatureElement,
+    LogisticCurve,
+    TetherState,
+    TraverseFeatureElement,
+    action_length,
+    turn_angle,
+)
 
 from ._exact_core import ACTIVE, cost_to_go_bound, exact_tether_dijkstra
 from ._labels import label_search
@@ -74,7 +86,8 @@ def _fast_tether(prob: Problem):
         return None
     tethers = set()
     for e in prob.traverse:
-        if type(e) is not TraverseFeatureElement or e.feature not in ("tether_length", "tether_contacts"):
+        joint = type(e) is JointFeatureElement
+        if not joint and (type(e) is not TraverseFeatureElement or e.feature not in ("tether_length", "tether_contacts")):
             return None
         tethers.add(id(e.ctx.tether))
     if len(tethers) != 1 or prob.n_pad >= 2_000_000:
@@ -97,7 +110,7 @@ def exact_search(prob: Problem, start, goal, *, max_labels: int) -> Plan:
     start, goal = prob.endpoints(start, goal)
     search = _TetherSearch(prob, tether)
     s0 = tether.start(start)
-    _, _, row, la, pr, nc = search.intern(s0)
+    _, _, row, jrow, la, pr, nc = search.intern(s0)
     c0 = prob.start_cost(start)
     loc, act = prob.locale_cost(prob.locale), prob.action_cost(prob.action)
     h = cost_to_go_bound(prob.free_pad, prob.offsets, loc + search.traverse_bound(), act.min(axis=0),
@@ -108,6 +121,7 @@ def exact_search(prob: Problem, start, goal, *, max_labels: int) -> Plan:
             prob.free_pad, prob.offsets, loc, act,
             np.array(tether.grid._occ3, dtype=np.bool_, order="C"), search.cells, float(tether.step_size),
             prob.flat(start), prob.flat(goal), row, la, pr, nc, int(max_labels), np.where(np.isfinite(h), h, 0.0),
+            search.motion_class, search.free_index, jrow,
         )
     finally:
         ACTIVE.pop()
@@ -137,13 +151,69 @@ class _TetherSearch:
         self.ids: dict = {}
         self.states: list[TetherState] = []
         self.anchor = np.asarray(tether.anchor, dtype=np.float64)
+        self.joint = [e for e in prob.traverse if type(e) is JointFeatureElement]
+        self.traverse = [e for e in prob.traverse if type(e) is not JointFeatureElement]
+        self._motion_classes()
+
+    def _motion_classes(self) -> None:
+        """``motion_class[p, j]`` (C+1, C): index into ``motions`` (M, 2) of the distinct
+        (action length [m], turn [rad]) of a state reached by move j after move p (row C:
+        no previous move, turn 0), from the same functions as ``risk.path_features``."""
+        moves, res, c = self.prob.moves, self.prob.grid.resolution, self.prob.C
+        zero = np.zeros(moves.shape[1], np.int64)
+        pairs = np.zeros((c + 1, c, 2))
+        for j in range(c):
+            pairs[:, j, 0] = action_length(zero, moves[j], res)
+            for p in range(c):
+                pairs[p, j, 1] = turn_angle(zero, moves[p], moves[p] + moves[j])
+        if not self.joint:  # nothing reads the classes: one, so a cost row is one entry per cell
+            pairs[:] = 0.0
+        self.motions, inv = np.unique(pairs.reshape(-1, 2), axis=0, return_inverse=True)
+        self.motion_class = np.ascontiguousarray(inv.reshape(c + 1, c).astype(np.int64))
+        self.free_index = np.full(len(self.cells), -1, np.int64)
+        self.free_index[self.free] = np.arange(int(self.free.sum()))
+        if self.joint:
+            ctx = self.joint[0].ctx
+            self._dist = self.prob.to_pad(np.asarray(ctx.distance, float))[self.free]
+            self._vis = self.prob.to_pad(np.asarray(ctx.visibility, float))[self.free]
+
+    def _joint_row(self, length: np.ndarray, n_contacts: int) -> np.ndarray:
+        """Flat (n_free * M) cost ``-log(1 - r)`` of the joint elements at every free cell
+        (``free_index`` order) and motion class, for one contact sequence (``length``:
+        tether length [m] per padded cell)."""
+        m = len(self.motions)
+        idx = np.flatnonzero(self.free)
+        nf = len(idx)
+        out = np.zeros((nf, m))
+        if not self.joint:
+            return out.ravel()
+        rows = np.empty((nf, m, 6))
+        rows[:, :, 0] = self._dist[:, None]
+        rows[:, :, 1] = self._vis[:, None]
+        rows[:, :, 2] = self.motions[None, :, 0]
+        rows[:, :, 3] = self.motions[None, :, 1]
+        rows[:, :, 4] = length[idx, None]
+        rows[:, :, 5] = float(n_contacts)
+        flat = rows.reshape(-1, 6)
+        for e in self.joint:
+            r = e.state_risk(flat)
+            bad = ~((r >= 0.0) & (r < 1.0))
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise ValueError(
+                    f"risk element {e.name!r} returned {r[i]!r} at state "
+                    f"{tuple(int(v) for v in self.cells[idx[i // m]])}; risk values must lie in [0, 1)"
+                )
+            out += -np.log1p(-r).reshape(nf, m)
+        return out.ravel()
 
     def intern(self, state: TetherState):
-        """(sid, is_new, cost row, last fixed point, fixed point before it, n contacts)."""
+        """(sid, is_new, cost row, joint cost row, last fixed point, fixed point before it,
+        n contacts)."""
         sid = self.ids.get(state.contacts)
         if sid is not None:
             e = np.empty(0)
-            return sid, False, e, e, e, 0
+            return sid, False, e, e, e, e, 0
         sid = len(self.states)
         self.ids[state.contacts] = sid
         self.states.append(state)
@@ -152,7 +222,7 @@ class _TetherSearch:
         prev = np.asarray(cs[-2], np.float64) if len(cs) >= 2 else self.anchor
         length = (state.fixed_length + np.linalg.norm(self.cells - last, axis=1)) * self.prob.grid.resolution
         row = np.zeros(len(self.cells))
-        for e in self.prob.traverse:
+        for e in self.traverse:
             x = length if e.feature == "tether_length" else np.full(len(self.cells), float(len(cs)))
             r = np.broadcast_to(np.asarray(e.from_features(x), dtype=float), x.shape)
             bad = self.free & ~((r >= 0.0) & (r < 1.0))
@@ -163,7 +233,8 @@ class _TetherSearch:
                     f"{tuple(int(v) for v in self.cells[i])}; risk values must lie in [0, 1)"
                 )
             row += np.where(self.free, -np.log1p(-np.where(self.free, r, 0.0)), 0.0)
-        return sid, True, row, np.ascontiguousarray(last), np.ascontiguousarray(prev), len(cs)
+        jrow = self._joint_row(length, len(cs))
+        return sid, True, row, jrow, np.ascontiguousarray(last), np.ascontiguousarray(prev), len(cs)
 
     def traverse_bound(self) -> np.ndarray:
         """Per padded cell, a lower bound of the traverse elements' cost at that cell.
@@ -174,7 +245,7 @@ class _TetherSearch:
         """
         d = np.linalg.norm(self.cells - self.anchor, axis=1) * self.prob.grid.resolution
         out = np.zeros(len(self.cells))
-        for e in self.prob.traverse:
+        for e in self.traverse:  # a joint element adds cost >= 0: no bound from it, 0
             c = e.curve
             if not isinstance(c, LogisticCurve) or c.width <= 0:
                 continue

@@ -18,17 +18,22 @@ fast forms planners use:
 * traverse: ``initial(cell)``, ``advance(state, cell)``, ``value(state)`` and
   ``key(state)`` (a hashable summary: two histories with equal key and equal current
   state have equal future risk, which is what the exact planner merges on).
+
+:class:`JointFeatureElement` is the one element of all six features at once (an
+interaction, e.g. of the tether's contact with how the UAV moves); it is a traverse
+element with the incremental form, plus ``state_risk(rows)`` on feature rows.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from .curves import DEFAULT_CURVES, LogisticCurve
-from .features import FEATURE_NAMES, FeatureContext, path_features, turn_angle
+from .features import FEATURE_NAMES, FeatureContext, path_features, state_features, turn_angle
 from .tether import TetherState
 
 __all__ = [
@@ -38,6 +43,7 @@ __all__ = [
     "LocaleFeatureElement",
     "ActionFeatureElement",
     "TraverseFeatureElement",
+    "JointFeatureElement",
     "paper_elements",
     "check_element",
     "check_history",
@@ -188,6 +194,74 @@ class TraverseFeatureElement(FeatureElement):
     @staticmethod
     def key(state: TetherState):
         return state.contacts
+
+
+@dataclass(frozen=True)
+class JointState:
+    """Summary state of :class:`JointFeatureElement`: the last (up to three) cells and the
+    taut tether there."""
+
+    recent: tuple[tuple[int, ...], ...]
+    tether: TetherState
+
+
+class JointFeatureElement:
+    """``r = fn(f(s_i))``: one element of the whole feature row of state s_i.
+
+    ``f(s_i)`` is the (6,) row of :func:`risk.features.state_features` (columns
+    :data:`~risk.features.FEATURE_NAMES`: distance [m], visibility, action length [m],
+    turn [rad], tether length [m], tether contacts). A product of one-feature elements
+    cannot say that a contact is safe in a gentle straight move and not in a turn; this
+    element can. It reads the tether, so its category is traverse; its summary state is
+    the last three cells and the tether (:class:`JointState`), and its merge key the
+    tether's contacts (the planner's label holds the cell and the last move already).
+
+    Parameters
+    ----------
+    ctx : FeatureContext
+    fn : callable
+        (n, 6) float array of feature rows -> (n,) risks in [0, 1).
+    name : str, default "interaction"
+    """
+
+    category = "traverse"
+
+    def __init__(self, ctx: FeatureContext, fn, name: str = "interaction"):
+        if not callable(fn):
+            raise ValueError(f"JointFeatureElement {name!r}: fn must be callable, got {type(fn).__name__}")
+        self.ctx, self.fn, self.name = ctx, fn, name
+
+    def __repr__(self) -> str:
+        return f"JointFeatureElement({self.name!r})"
+
+    def state_risk(self, rows) -> np.ndarray:
+        """Risks of (n, 6) feature rows, shape (n,)."""
+        x = np.asarray(rows, dtype=float)
+        if x.ndim != 2 or x.shape[1] != len(FEATURE_NAMES):
+            raise ValueError(f"{self.name!r}: feature rows must have shape (n, {len(FEATURE_NAMES)}), got {x.shape}")
+        r = np.asarray(self.fn(x), dtype=float)
+        if r.shape != (len(x),):
+            raise ValueError(f"{self.name!r}: fn returned shape {r.shape} for {len(x)} rows")
+        return r
+
+    def __call__(self, history) -> float:
+        h = check_history(history, self.ctx.grid.ndim)
+        return float(self.state_risk(path_features(self.ctx, h)[-1:])[0])
+
+    def initial(self, cell) -> JointState:
+        c = tuple(int(v) for v in cell)
+        return JointState((c,), self.ctx.tether.start(c))
+
+    def advance(self, state: JointState, cell) -> JointState:
+        c = tuple(int(v) for v in cell)
+        return JointState((*state.recent[-2:], c), self.ctx.tether.step(state.tether, c))
+
+    def value(self, state: JointState) -> float:
+        return float(self.state_risk(state_features(self.ctx, state.recent, state.tether)[None])[0])
+
+    @staticmethod
+    def key(state: JointState):
+        return state.tether.contacts
 
 
 def paper_elements(

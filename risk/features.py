@@ -51,6 +51,7 @@ __all__ = [
     "action_length",
     "turn_angle",
     "path_features",
+    "state_features",
     "FeatureTracker",
 ]
 
@@ -214,6 +215,19 @@ def path_features(ctx: FeatureContext, path) -> np.ndarray:
     return np.asarray(rows)
 
 
+def state_features(ctx: FeatureContext, recent, tether: TetherState) -> np.ndarray:
+    """The six features (columns = FEATURE_NAMES) of state s_i from its last (up to three)
+    states ``recent`` = (s_{i-2}, s_{i-1}, s_i) (fewer at s_0, s_1) and the taut tether's
+    state at s_i. Cells are not checked here."""
+    h, g = [tuple(int(v) for v in c) for c in recent], ctx.grid
+    s = h[-1]
+    al = action_length(h[-2], s, g.resolution) if len(h) >= 2 else 0.0
+    tu = turn_angle(h[-3], h[-2], s) if len(h) >= 3 else 0.0
+    return np.array(
+        [ctx.distance[s], ctx.visibility[s], al, tu, ctx.tether.length_m(tether), float(tether.n_contacts)]
+    )
+
+
 class FeatureTracker:
     """Incremental features along a path being flown, one state at a time.
 
@@ -240,17 +254,4 @@ class FeatureTracker:
         return self.features
 
     def _row(self) -> np.ndarray:
-        h, g = self._hist, self.ctx.grid
-        s = h[-1]
-        al = action_length(h[-2], s, g.resolution) if len(h) >= 2 else 0.0
-        tu = turn_angle(h[-3], h[-2], s) if len(h) >= 3 else 0.0
-        return np.array(
-            [
-                self.ctx.distance[s],
-                self.ctx.visibility[s],
-                al,
-                tu,
-                self.ctx.tether.length_m(self._tether),
-                float(self._tether.n_contacts),
-            ]
-        )
+        return state_features(self.ctx, self._hist[-3:], self._tether)

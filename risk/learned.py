@@ -14,12 +14,18 @@ log(1 - r) = logsigmoid(-z) for the head's logit z.
 
 A fitted model gives risk elements (:meth:`LearnedRisk.elements`) whose curves are the
 heads, so planners take their fast paths with learned values.
+
+With ``interaction=True`` the model has one more element, ``"interaction"``: a joint head
+(K -> H -> H -> 1, tanh) over the whole normalised feature row of a state, for what a
+product of one-feature elements cannot express (a tether contact that is safe in a gentle
+straight move and not in a turn). It is in every failure's cause set C, and its element is
+a :class:`risk.JointFeatureElement`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,12 +33,14 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .elements import FeatureElement, paper_elements
+from .elements import FeatureElement, JointFeatureElement, paper_elements
 from .features import FEATURE_NAMES, FeatureContext
 
 __all__ = ["TrialBatch", "LearnedRisk", "trial_log_likelihood", "FitResult", "fit_learned_risk"]
 
-MODEL_FORMAT = 2  # 2: batched heads (w1..b3 of shape (K, ., .))
+MODEL_FORMAT = 3  # 2: batched heads (w1..b3 of shape (K, ., .)); 3: + optional interaction head
+READ_FORMATS = (2, 3)
+INTERACTION = "interaction"
 
 
 @dataclass
@@ -170,7 +178,8 @@ class _Heads(nn.Module):
 
 
 class LearnedRisk(nn.Module):
-    """One head per element; ``forward(features) -> logits`` of shape (..., K).
+    """One head per element; ``forward(features) -> logits`` of shape (..., E), E = K, or
+    K + 1 with the interaction element (columns :attr:`element_names`).
 
     Parameters
     ----------
@@ -182,36 +191,63 @@ class LearnedRisk(nn.Module):
         Feature normalisation (set by :func:`fit_learned_risk` from training data).
     config : dict, optional
         The resolved configuration the model was trained with (saved with it).
+    interaction : bool, default False
+        Add the joint head over all features (the ``"interaction"`` element, last column).
     """
 
-    def __init__(self, feature_names: Sequence[str] = FEATURE_NAMES, hidden: int = 16, mean=None, std=None, config=None):
+    def __init__(self, feature_names: Sequence[str] = FEATURE_NAMES, hidden: int = 16, mean=None, std=None, config=None,
+                 interaction: bool = False):
         super().__init__()
         self.feature_names = tuple(feature_names)
         self.hidden = int(hidden)
         k = len(self.feature_names)
         self.heads = _Heads(k, self.hidden)
+        self.interaction = bool(interaction)
+        if self.interaction:
+            if tuple(self.feature_names) != FEATURE_NAMES:
+                raise ValueError(f"the interaction head needs the six features {FEATURE_NAMES} in order, "
+                                 f"got {self.feature_names}")
+            self.joint = nn.Sequential(nn.Linear(k, self.hidden), nn.Tanh(), nn.Linear(self.hidden, self.hidden),
+                                       nn.Tanh(), nn.Linear(self.hidden, 1))
+            with torch.no_grad():
+                self.joint[-1].bias.fill_(-6.0)  # starts near r = 0.0025: the one-feature heads lead
         self.register_buffer("mean", torch.as_tensor(np.zeros(k) if mean is None else mean, dtype=torch.float32))
         self.register_buffer("std", torch.as_tensor(np.ones(k) if std is None else std, dtype=torch.float32))
         self.config = dict(config or {})
 
+    @property
+    def element_names(self) -> tuple[str, ...]:
+        """Names of the output columns: the features, then ``"interaction"`` if present."""
+        return self.feature_names + ((INTERACTION,) if self.interaction else ())
+
     def forward(self, features: torch.Tensor) -> torch.Tensor:
-        """Logits z_k (r_k = sigmoid(z_k)) for features of shape (..., K)."""
+        """Logits z_k (r_k = sigmoid(z_k)) of shape (..., E) for features of shape (..., K)."""
         x = (features - self.mean) / self.std
         flat = x.reshape(-1, x.shape[-1])
-        return self.heads(flat).reshape(x.shape)
+        z = self.heads(flat)
+        if self.interaction:
+            z = torch.cat([z, self.joint(flat)], dim=-1)
+        return z.reshape(*x.shape[:-1], z.shape[-1])
 
     def log_survival(self, features: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-        """log(1 - r_k), shape like ``features``; with ``mask`` (..., ) only masked states are
+        """log(1 - r_k), shape (..., E); with ``mask`` (..., ) only masked states are
         evaluated (the others are 0), which skips the padding of a batch."""
         if mask is None:
             return F.logsigmoid(-self(features))
-        out = torch.zeros_like(features)
+        out = features.new_zeros((*features.shape[:-1], len(self.element_names)))
         out[mask] = F.logsigmoid(-self(features[mask]))
         return out
 
+    def _with_interaction_cause(self, batch: TrialBatch) -> TrialBatch:
+        if not self.interaction:
+            return batch
+        every = torch.ones((len(batch), 1), dtype=torch.bool)
+        return replace(batch, cause=torch.cat([batch.cause, every], dim=1))
+
     def nll(self, batch: TrialBatch) -> torch.Tensor:
         """Mean negative log likelihood per trial (Eq. 1-3 model)."""
-        return -trial_log_likelihood(self.log_survival(batch.features, batch.mask), batch).mean()
+        ls = self.log_survival(batch.features, batch.mask)
+        return -trial_log_likelihood(ls, self._with_interaction_cause(batch)).mean()
 
     def path_risk(self, batch: TrialBatch) -> torch.Tensor:
         """Eq. 3 risk of each trial's whole commanded path, shape (N,)."""
@@ -220,7 +256,7 @@ class LearnedRisk(nn.Module):
 
     def additive_path_risk(self, batch: TrialBatch) -> torch.Tensor:
         """The conventional additive risk sum_i sum_k r_k of each whole path, clipped to [0, 1)."""
-        r = torch.zeros_like(batch.features)
+        r = batch.features.new_zeros((*batch.features.shape[:-1], len(self.element_names)))
         r[batch.full_mask] = torch.sigmoid(self(batch.features[batch.full_mask]))
         return r.sum(dim=(1, 2)).clamp(1e-6, 1 - 1e-6)
 
@@ -233,7 +269,7 @@ class LearnedRisk(nn.Module):
 
     # -- numpy side ---------------------------------------------------------------------------
     def curve(self, name: str):
-        """A vectorised numpy callable feature -> r_k for element ``name``."""
+        """A vectorised numpy callable feature -> r_k for the one-feature element ``name``."""
         if name not in self.feature_names:
             raise ValueError(f"model has no head {name!r}; heads: {self.feature_names}")
         k = self.feature_names.index(name)
@@ -249,14 +285,27 @@ class LearnedRisk(nn.Module):
 
         return r
 
+    def joint_risk(self, rows: np.ndarray) -> np.ndarray:
+        """r of the interaction element for (n, K) feature rows, shape (n,)."""
+        if not self.interaction:
+            raise ValueError("model has no interaction head (fitted with interaction=False)")
+        x = torch.as_tensor(np.asarray(rows), dtype=torch.float32)
+        with torch.no_grad():
+            z = self.joint((x - self.mean) / self.std)[:, 0]
+        return torch.sigmoid(z.double()).numpy().clip(0.0, 1.0 - 1e-9)
+
     def risk(self, features: np.ndarray) -> np.ndarray:
-        """(n, K) r_k table from an (n, K) feature array."""
+        """(n, E) r_k table (columns :attr:`element_names`) from an (n, K) feature array."""
         with torch.no_grad():
             return torch.sigmoid(self(torch.as_tensor(np.asarray(features), dtype=torch.float32)).double()).numpy()
 
     def elements(self, ctx: FeatureContext) -> list[FeatureElement]:
-        """Risk elements with the learned curves, accepted by every planner."""
-        return paper_elements(ctx, curves={n: self.curve(n) for n in self.feature_names}, names=self.feature_names)
+        """Risk elements with the learned curves (and the interaction element), accepted by
+        every planner, in the order of :attr:`element_names`."""
+        els: list = paper_elements(ctx, curves={n: self.curve(n) for n in self.feature_names}, names=self.feature_names)
+        if self.interaction:
+            els.append(JointFeatureElement(ctx, self.joint_risk, name=INTERACTION))
+        return els
 
     # -- persistence --------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
@@ -268,6 +317,7 @@ class LearnedRisk(nn.Module):
                 "format": MODEL_FORMAT,
                 "feature_names": list(self.feature_names),
                 "hidden": self.hidden,
+                "interaction": self.interaction,
                 "state_dict": self.state_dict(),
                 "config": self.config,
             },
@@ -294,12 +344,12 @@ class LearnedRisk(nn.Module):
             names = blob["feature_names"]
         except Exception as e:  # noqa: BLE001 - any unpickling problem means a bad file
             raise ValueError(f"model file {path} is corrupt or not a LearnedRisk file: {e}") from None
-        if fmt != MODEL_FORMAT:
-            raise ValueError(f"model file {path} has format {fmt}, this code reads {MODEL_FORMAT}")
+        if fmt not in READ_FORMATS:
+            raise ValueError(f"model file {path} has format {fmt}, this code reads {READ_FORMATS}")
         unknown = [n for n in names if n not in FEATURE_NAMES]
         if unknown:
             raise ValueError(f"model file {path} has heads for unknown features {unknown}")
-        model = cls(names, hidden=blob["hidden"], config=blob.get("config"))
+        model = cls(names, hidden=blob["hidden"], config=blob.get("config"), interaction=bool(blob.get("interaction")))
         try:
             model.load_state_dict(blob["state_dict"])
         except (RuntimeError, KeyError) as e:
@@ -334,6 +384,7 @@ def fit_learned_risk(
     seed: int = 0,
     config: dict | None = None,
     objective: str = "eq3",
+    interaction: bool = False,
 ) -> FitResult:
     """Maximum-likelihood fit with Adam and early stopping on the validation loss.
 
@@ -341,6 +392,7 @@ def fit_learned_risk(
     the same heads as the conventional additive risk (path risk = sum of r_k, clipped),
     by binary cross-entropy on path outcomes: the baseline the paper argues against.
     Deterministic for a given seed (CPU). The best validation state is returned.
+    ``interaction`` adds the joint head (see the module docstring).
     """
     if objective not in ("eq3", "additive"):
         raise ValueError(f"objective must be 'eq3' or 'additive', got {objective!r}")
@@ -356,7 +408,8 @@ def fit_learned_risk(
         flat = train.features[train.full_mask]
         mean = flat.mean(0)
         std = flat.std(0).clamp(min=1e-3)
-        model = LearnedRisk(feature_names, hidden=hidden, mean=mean.numpy(), std=std.numpy(), config=config)
+        model = LearnedRisk(feature_names, hidden=hidden, mean=mean.numpy(), std=std.numpy(), config=config,
+                            interaction=interaction)
         opt = torch.optim.Adam(model.parameters(), lr=lr)
         best, best_state, bad, hist = float("inf"), None, 0, []
         epoch = 0

@@ -128,3 +128,70 @@ def test_bad_inputs(tmp_path):
         LearnedRisk.load(bad)
     with pytest.raises(ValueError, match="does not exist"):
         LearnedRisk.load(tmp_path / "none.pt")
+
+
+def _fixed_interaction(r_joint: float) -> LearnedRisk:
+    """Six heads at r ~ 1e-13 and an interaction head at exactly ``r_joint`` everywhere."""
+    m = LearnedRisk(interaction=True)
+    with torch.no_grad():
+        m.heads.b3.fill_(-30.0)
+        m.heads.w3.zero_()
+        m.joint[-1].weight.zero_()
+        m.joint[-1].bias.fill_(math.log(r_joint / (1 - r_joint)))
+    return m
+
+
+def test_interaction_likelihood_by_hand():
+    """The interaction element is one more factor of Eq. 3 and is in every cause set: a
+    failure charged to tether contacts alone may be the interaction's."""
+    m = _fixed_interaction(0.2)
+    assert m.element_names == (*FEATURE_NAMES, "interaction")
+    b = TrialBatch.from_trials([np.zeros((3, 6))] * 2, [None, 2], [None, [FEATURE_NAMES.index("tether_contacts")]])
+    np.testing.assert_allclose(m.path_risk(b).detach().numpy(), [1 - 0.8**3] * 2, rtol=1e-6)
+    want = -(math.log(0.8**3) + math.log(0.8**2 * 0.2)) / 2
+    assert float(m.nll(b).detach()) == pytest.approx(want, rel=1e-5)
+    assert m.risk(np.zeros((4, 6))).shape == (4, 7)
+    # without the interaction the same failure is the contact head's: ~ -log(1e-13), huge
+    plain = LearnedRisk()
+    with torch.no_grad():
+        plain.heads.b3.fill_(-30.0)
+        plain.heads.w3.zero_()
+    assert float(plain.nll(b).detach()) > 10
+
+
+def test_interaction_save_load_elements_and_fit(tmp_path):
+    m = _fixed_interaction(0.05)
+    f = tmp_path / "m.pt"
+    m.save(f)
+    m2 = LearnedRisk.load(f)
+    assert m2.interaction and m2.element_names[-1] == "interaction"
+    g = OccupancyGrid(np.zeros((5, 5), bool))
+    els = m2.elements(FeatureContext(g))
+    assert [e.name for e in els] == list(m2.element_names)
+    path = np.array([[0, 0], [1, 1], [2, 1], [3, 2]])
+    from risk import path_features, risk_table
+
+    table = risk_table(path, els)  # every element evaluated on the history, the interaction too
+    np.testing.assert_allclose(table, m2.risk(path_features(els[0].ctx, path)), rtol=1e-6, atol=1e-9)
+    assert table[:, -1] == pytest.approx(0.05, rel=1e-6)
+    with pytest.raises(ValueError, match="interaction head needs the six features"):
+        LearnedRisk(("distance", "turn"), interaction=True)
+    with pytest.raises(ValueError, match="no interaction head"):
+        LearnedRisk().joint_risk(np.zeros((1, 6)))
+    # the fit trains the joint head: it moves off its start
+    a, b = _simulate(300, 5, DEFAULT_CURVES), _simulate(80, 6, DEFAULT_CURVES)
+    res = fit_learned_risk(a, b, max_epochs=5, seed=0, interaction=True)
+    start = LearnedRisk(interaction=True).joint[-1].bias.item()
+    assert res.model.interaction and res.model.joint[-1].bias.item() != start
+
+
+def test_reads_format_2_files(tmp_path):
+    """Files written before the interaction head (format 2) still load, without it."""
+    m = LearnedRisk()
+    f = tmp_path / "old.pt"
+    torch.save({"format": 2, "feature_names": list(FEATURE_NAMES), "hidden": 16, "state_dict": m.state_dict(),
+                "config": {}}, f)
+    m2 = LearnedRisk.load(f)
+    assert not m2.interaction and m2.element_names == FEATURE_NAMES
+    x = np.linspace(0, 2, 5)
+    np.testing.assert_array_equal(m.curve("turn")(x), m2.curve("turn")(x))

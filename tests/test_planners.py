@@ -443,3 +443,68 @@ def test_exact_mode_without_traverse_elements_equals_directional_search(small):
     for p in (ExactTetherPlanner(grid, la), RiskAwarePlanner(grid, la, lookback=1, traverse="exact")):
         b = p.plan((0, 0), (4, 4))
         assert b.optimal and b.risk == pytest.approx(a.risk, abs=1e-12)
+
+
+# -- the joint (interaction) element ---------------------------------------------------------
+def _interaction(x):
+    """A contact is risky only in a turn; the tether's length only out of view; longer steps."""
+    return 0.01 + 0.15 * (x[:, 5] > 0) * (x[:, 3] > 0.1) + 0.02 * x[:, 4] * (1 - x[:, 1]) + 0.03 * x[:, 2]
+
+
+def _joint_elements(grid, anchor):
+    ctx = risk.FeatureContext(grid, anchor=anchor)
+    return risk.paper_elements(ctx, names=("distance", "turn")) + [risk.JointFeatureElement(ctx, _interaction)]
+
+
+@SETTINGS
+@given(tiny_instances())
+def test_exact_mode_with_a_joint_element_is_minimal(inst):
+    grid, start, goal, conn = inst
+    els = _joint_elements(grid, (0.0, 0.0) if grid.is_viable((0, 0)) else start)
+    best = brute_min(grid, els, start, goal, conn)
+    if best is None:
+        return
+    exact = ExactTetherPlanner(grid, els, conn).plan(start, goal)
+    check_plan(exact, grid, els, start, goal)
+    assert exact.risk <= best + 1e-12
+    if is_simple(exact.path):
+        assert exact.risk == pytest.approx(best, abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_compiled_exact_mode_with_a_joint_element_matches_label_search(seed):
+    """The compiled search tabulates the joint element per motion class; the label search
+    steps its incremental form (JointState). Same optimum, and the cost is the plan's risk."""
+    from planners._labels import label_search
+
+    rng = np.random.default_rng(seed)
+    n = 9
+    occ = rng.random((n, n)) < 0.25
+    occ[0, 0] = occ[n - 1, n - 1] = False
+    grid = risk.OccupancyGrid(occ)
+    els = _joint_elements(grid, (0, 0))
+    planner = ExactTetherPlanner(grid, els)
+    fast = planner.plan((0, 0), (n - 1, n - 1))
+    check_plan(fast, grid, els, (0, 0), (n - 1, n - 1))
+    assert "distinct tether contact sequences" in fast.note  # the compiled path ran
+    slow = label_search(planner.problem, (0, 0), (n - 1, n - 1), mode="exact")
+    check_plan(slow, grid, els, (0, 0), (n - 1, n - 1))  # its cost (incremental form) == its risk (__call__)
+    assert fast.risk == pytest.approx(slow.risk, abs=1e-12)
+    # never worse than the path planned without the interaction, scored with it
+    other = ExactTetherPlanner(grid, els[:2]).plan((0, 0), (n - 1, n - 1)).path
+    assert fast.risk <= risk.path_risk(risk.risk_table(other, els)) + 1e-12
+
+
+def test_joint_element_bad_value_names_element_and_state(small):
+    grid, _ = small
+    ctx = risk.FeatureContext(grid, anchor=(0, 0))
+    bad = risk.JointFeatureElement(ctx, lambda x: np.full(len(x), 1.5), name="joint_bad")
+    with pytest.raises(ValueError, match="joint_bad"):
+        ExactTetherPlanner(grid, [bad]).plan((0, 0), (4, 4))
+    wrong = risk.JointFeatureElement(ctx, lambda x: np.zeros(1), name="joint_shape")
+    with pytest.raises(ValueError, match="joint_shape.*shape"):
+        wrong.state_risk(np.zeros((3, 6)))
+    with pytest.raises(ValueError, match="rows must have shape"):
+        bad.state_risk(np.zeros((3, 5)))
+    with pytest.raises(ValueError, match="fn must be callable"):
+        risk.JointFeatureElement(ctx, 3.0)

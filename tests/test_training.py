@@ -161,12 +161,13 @@ def test_collect_resume_after_kill_loses_and_duplicates_nothing(tmp_path):
         collect(_tiny(out, eval_trials=5), resume=True, progress=False)
 
 
-def test_fit_end_to_end_small(tmp_path):
+@pytest.mark.parametrize("interaction", [False, True])
+def test_fit_end_to_end_small(tmp_path, interaction):
     cfg = C.load(FitConfig, None, {
         "name": "t", "collect": {"out": str(tmp_path / "trials"), "train_paths": 5, "train_trials": 3,
                                  "eval_paths": 2, "eval_trials": 4, "max_states": 5, "shard_trials": 8,
                                  "workers": 2},
-        "model": {"max_epochs": 5, "patience": 3},
+        "model": {"max_epochs": 5, "patience": 3, "interaction": interaction},
     })
     d = main(cfg, out=tmp_path / "run", progress=False)
     m = json.loads((d / "metrics.json").read_text())
@@ -179,8 +180,10 @@ def test_fit_end_to_end_small(tmp_path):
 
     model = LearnedRisk.load(d / "model.pt")
     assert model.config["run"]["name"] == "t"
+    assert model.interaction is interaction
     txt = (d / "viewpoints.txt").read_text()
     assert "viewpoint:green" in txt and "path risk (Eq. 3)" in txt
+    assert ("interaction" in txt) is interaction  # the report has a column per element
 
 
 def test_results_table_and_readme_block(tmp_path):

@@ -78,7 +78,7 @@ def viewpoints(out_dir: Path, model, trials, plans: dict) -> None:
     for ax, (pid, p) in zip(axes[:, 0], vp):
         sel = np.flatnonzero(trials.path_id == pid)
         feats = trials.trial_features(int(sel[0]))
-        rep = risk.RiskReport.from_table(model.risk(feats), model.feature_names)
+        rep = risk.RiskReport.from_table(model.risk(feats), model.element_names)
         fails = trials.fail[sel]
         n = len(sel)
         texts.append(
@@ -87,7 +87,7 @@ def viewpoints(out_dir: Path, model, trials, plans: dict) -> None:
         )
         idx = np.arange(len(feats))
         bottom = np.zeros(len(feats))
-        for k, name in enumerate(model.feature_names):
+        for k, name in enumerate(model.element_names):
             ax.bar(idx, rep.table[:, k], bottom=bottom, label=name)
             bottom += rep.table[:, k]
         counts = np.bincount(fails[fails >= 0], minlength=len(feats)) / max(n, 1)

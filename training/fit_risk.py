@@ -62,6 +62,11 @@ class ModelConfig:
     """Trials per gradient step."""
     val_fraction: float = 0.2
     """Share of training paths held out for early stopping (split by path, not trial)."""
+    interaction: bool = False
+    """Add the interaction element: a joint head over all six features of a state
+    (``risk.learned``), in every failure's cause set. Off: the paper's product of six
+    one-feature elements. ``configs/fit_interaction.yaml`` turns it on with five times the
+    training paths, the model ``evaluate.py`` plans with (README, Results)."""
 
     def validate(self) -> None:
         if not 0 < self.val_fraction < 1:
@@ -170,6 +175,7 @@ def main(cfg: FitConfig, out: str | Path | None = None, progress: bool = True) -
     fit = fit_learned_risk(
         train_b, val_b, hidden=cfg.model.hidden, lr=cfg.model.lr, max_epochs=cfg.model.max_epochs,
         patience=cfg.model.patience, batch_size=cfg.model.batch_size, seed=cfg.seed, config=model_cfg,
+        interaction=cfg.model.interaction,
     )
     t_fit = time.perf_counter() - t1
     additive = fit_learned_risk(
