@@ -2,7 +2,7 @@
 
     python benchmarks/calibration_probe.py [--seeds 0 1 ...] [--models six span bend motion interaction]
         [--onpolicy N] [--descents N] [--onpolicy-seed 77] [--trials runs/trials/default]
-        [--heldout DIR] [--results runs/evaluate/results.json] [--model runs/default/model.pt]
+        [--results runs/evaluate/results.json] [--model runs/default/model.pt]
 
 A probe for the follow-up of issue 6, not part of the framework. It refits the learned risk
 on the trials of ``fit_risk.py`` once per fit seed and element set:
@@ -20,16 +20,9 @@ on the trials of ``fit_risk.py`` once per fit seed and element set:
   at once (``LearnedRisk(interaction=True)``): an interaction element, in every failure's
   cause set, for what a product of one-feature elements cannot express.
 
-``--trials`` may be a bigger collection than ``fit_risk.py``'s, e.g. five times the training
-paths (the plan draws its paths in order, so the first 160 and their trials are the default
-run's; 8,000 flights, ~11 min on 2 cores)::
-
-    python training/collect_trials.py --config configs/fit_risk.yaml --out runs/trials/x5 \
-        train_paths=800 eval_trials=1
-    python benchmarks/calibration_probe.py --trials runs/trials/x5 --heldout runs/trials/default
-
-``--heldout`` (default: ``--trials``) is the folder whose held-out paths give ECE and Brier;
-its plan must have the same held-out paths.
+``--trials runs/trials/interaction`` refits on the trials of ``configs/fit_interaction.yaml``
+instead: five times the training paths (the plan draws its paths in order, so the first 160
+and every trial's seed are the default run's, and the held-out trials are the same).
 
 With a seventh element, tether-contact failures point to the contact count and it.
 ``--onpolicy N`` first flies each of the learned planner's planned paths in the results file
@@ -211,7 +204,6 @@ def contact_hazards(ctx: risk.FeatureContext, trials: Trials, planned_results: d
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", default=str(ROOT / "runs/trials/default"))
-    ap.add_argument("--heldout", help="trial folder whose held-out paths score ECE / Brier (default: --trials)")
     ap.add_argument("--results", default=str(ROOT / "runs/evaluate/results.json"))
     ap.add_argument("--scene", default=str(ROOT / "configs/staircase.yaml"))
     ap.add_argument("--model", default=str(ROOT / "runs/default/model.pt"), help="model for contact_hazards' state risk")
@@ -223,8 +215,7 @@ def main() -> None:
     a = ap.parse_args()
     if a.onpolicy < 0 or a.descents < 0:
         raise SystemExit(f"error: --onpolicy and --descents must be >= 0, got {a.onpolicy} and {a.descents}")
-    heldout = Path(a.heldout or a.trials)
-    for f in (Path(a.trials) / "plan.json", heldout / "plan.json", Path(a.results)):
+    for f in (Path(a.trials) / "plan.json", Path(a.results)):
         if not f.is_file():
             raise SystemExit(f"error: {f} not found: run training/fit_risk.py and training/evaluate.py first")
     scene = envs.Scene(envs.load_config(a.scene))
@@ -236,13 +227,6 @@ def main() -> None:
                for t, per in results["tasks"].items()
                for m, d in per.items() if d.get("path")]
     masks = list(split_trials(trials, plans, 0, 0.2))  # the split of fit_risk's default run
-    if heldout != Path(a.trials):
-        h_trials, _ = load_trials(heldout)
-        h_plans = load_plans(heldout)
-        eval_cells = [(i, p["cells"]) for i, p in sorted(plans.items()) if p["split"] == "eval"]
-        if eval_cells != [(i, p["cells"]) for i, p in sorted(h_plans.items()) if p["split"] == "eval"]:
-            raise SystemExit(f"error: {heldout} and {a.trials} do not hold the same held-out paths")
-        h_eval = split_trials(h_trials, h_plans, 0, 0.2)[2]
     model = LearnedRisk.load(a.model) if Path(a.model).is_file() else None
     out: dict = {"contact_hazards": contact_hazards(ctx, trials.select(masks[0] | masks[1]), results["tasks"], model)}
     own = [(label, path) for label, path, _ in planned if label.endswith("/risk_aware_learned")]
@@ -268,8 +252,6 @@ def main() -> None:
         causes = dict(DEFAULT_CAUSES, tether_contact=["tether_contacts", extra]) if extra else DEFAULT_CAUSES
         transform = extend(ctx, name if extra else None)
         tb, vb, eb = (trial_batch(trials.select(m), causes, names, transform) for m in masks)
-        if heldout != Path(a.trials):
-            eb = trial_batch(h_trials.select(h_eval), causes, names, transform)
         for seed in a.seeds:
             fit = fit_learned_risk(tb, vb, feature_names=names, seed=seed, max_epochs=300, patience=25,
                                    interaction=name == "interaction")
