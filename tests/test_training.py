@@ -444,3 +444,11 @@ def test_atomic_write_replaces_and_leaves_no_temporary(tmp_path):
     atomic.write_text(f, "new")
     assert f.read_text() == "new"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.json"]
+
+
+def test_evaluate_without_a_fit_run_names_the_command(tmp_path):
+    from training import evaluate
+
+    cfg = C.load(evaluate.EvalConfig, None, {"trials": 1, "fit_run": str(tmp_path / "none"), "methods": ["shortest"]})
+    with pytest.raises(ValueError, match="fit_interaction.yaml"):
+        evaluate.main(cfg, out=tmp_path / "ev", progress=False)

@@ -256,6 +256,9 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
     (out_dir / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
     scene = envs.Scene(envs.load_config(resolve(cfg.scene)))
     model_file = resolve(cfg.fit_run) / "model.pt"
+    if not model_file.is_file():
+        raise ValueError(f"fit_run {cfg.fit_run!r} has no model.pt: run python training/fit_risk.py "
+                         "--config configs/fit_interaction.yaml (the default fit_run), or set fit_run")
     model = LearnedRisk.load(model_file)
     start = scene.start_cell
     results: dict = {"tasks": {}, "config": C.to_dict(cfg)}
