@@ -130,6 +130,14 @@ class OccupancyGrid:
         """True when ``cell`` lies inside the grid and is free."""
         return self.in_bounds(cell) and not bool(self.occupied[tuple(np.asarray(cell, dtype=np.int64))])
 
+    def viable_mask(self, cells) -> np.ndarray:
+        """:meth:`is_viable` of each row of an (n, ndim) int array, as an (n,) bool array."""
+        c = np.asarray(cells, dtype=np.int64).reshape(-1, self.ndim)
+        inside = np.all((c >= 0) & (c < np.asarray(self.shape)), axis=1)
+        out = np.zeros(len(c), dtype=bool)
+        out[inside] = ~self.occupied[tuple(c[inside].T)]
+        return out
+
     def check_cell(self, cell, what: str = "state") -> tuple[int, ...]:
         """Return ``cell`` as an int tuple, or raise ValueError naming the problem."""
         c = np.asarray(cell)

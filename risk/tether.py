@@ -109,14 +109,11 @@ class TautTether:
         x_lo, x_hi = p + lo * (q - p), p + hi * (q - p)
         d = x_hi - f
         n = max(2, int(np.ceil(np.linalg.norm(d) / (0.25 * self.step_size))) + 1)
-        blocked = None
-        for t in np.linspace(0.0, 1.0, n):
-            idx = np.floor(f + t * d + 0.5).astype(np.int64)
-            if not self.grid.is_viable(idx):
-                blocked = idx
-                break
-        if blocked is None or not self.grid.in_bounds(blocked):
+        idx = np.floor(f + np.linspace(0.0, 1.0, n)[:, None] * d + 0.5).astype(np.int64)
+        hit = np.flatnonzero(~self.grid.viable_mask(idx))  # samples in order: the first blocked one
+        if len(hit) == 0 or not self.grid.in_bounds(idx[hit[0]]):
             return None
+        blocked = idx[hit[0]]
         corners = blocked + np.asarray(list(product((-0.5, 0.5), repeat=self.grid.ndim)))
         seg = x_lo - f
         tt = np.clip(((corners - f) @ seg) / max(float(seg @ seg), 1e-12), 0.0, 1.0)
@@ -127,8 +124,8 @@ class TautTether:
     def _nudge(self, corner: np.ndarray) -> tuple[float, ...]:
         """Push an obstacle corner out of the obstacle, away from its occupied cells."""
         cells = (corner + np.asarray(list(product((-0.5, 0.5), repeat=self.grid.ndim)))).astype(np.int64)
-        occ = [c for c in cells if not self.grid.is_viable(c)]
-        away = corner - np.mean(occ, axis=0) if occ else np.zeros_like(corner)
+        occ = cells[~self.grid.viable_mask(cells)]
+        away = corner - np.mean(occ, axis=0) if len(occ) else np.zeros_like(corner)
         norm = np.linalg.norm(away)
         if norm > 0:
             corner = corner + 0.02 * away / norm

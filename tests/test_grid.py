@@ -113,3 +113,10 @@ def test_triangle_free():
     g = OccupancyGrid(occ)
     assert not g.triangle_free((0, 0), (9, 3), (3, 9))  # pillar inside
     assert g.triangle_free((0, 0), (9, 0), (9, 3))
+
+
+def test_viable_mask_matches_is_viable():
+    rng = np.random.default_rng(0)
+    g = OccupancyGrid(rng.random((4, 5, 3)) < 0.4)
+    cells = rng.integers(-2, 7, size=(200, 3))
+    np.testing.assert_array_equal(g.viable_mask(cells), [g.is_viable(c) for c in cells])
