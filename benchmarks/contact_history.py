@@ -2,7 +2,7 @@
 
     python benchmarks/contact_history.py [--task green] [--trials 200] [--workers 2] [--seed 55]
         [--results runs/evaluate/results.json] [--trial-dir runs/trials/default]
-        [--model runs/default/model.pt]
+        [--model M]
 
 A probe for the calibration miss of issue 6. The learned planner's path of ``--task`` (from
 ``evaluate.py``'s results) and every distinct path of the fit's plan (``plan.json`` of
@@ -11,7 +11,8 @@ cells are each flown ``--trials`` times, with seeds from ``--seed`` (a stream of
 Per path: its plan ids and family, the move into its first contact state (turn [rad], step
 [m]), the failure rate, and per shared contact cell (and pooled over them) the per-state
 hazard (failures at that state / flights reaching it), the mean cable exposure of the move
-into it (``MoveResult.link_seconds`` [link s]) and the ``--model``'s state risk there.
+into it (``MoveResult.link_seconds`` [link s]) and the ``--model``'s state risk (Eq. 2) there
+(default: the model the results file planned with).
 Beside them, the fit's own trials of those plan paths at the same cells (``fit_trials``):
 the data the model was fitted to. Same cells, same features, different approaches: if the
 hazards agree cell by cell, the path's history does not explain the model's error on it.
@@ -32,6 +33,7 @@ import envs
 import risk
 from risk.learned import LearnedRisk
 from training.collect_trials import trial_seed
+from training.evaluate import planning_model
 from training.shards import load_trials
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -123,7 +125,7 @@ def main(task: str = "green", n: int = 200, workers: int = 2, seed: int = 55,
         runs = flown[j * n : (j + 1) * n]
         f = p["features"]
         at = contact_cells(p["cells"], f)
-        state_risk = model.risk(f).sum(axis=1) if model is not None else None
+        state_risk = risk.state_risk(model.risk(f)) if model is not None else None
         per_cell = hazards(at, shared & set(at), runs, state_risk)
         reached, failed = (sum(c[k] for c in per_cell.values()) for k in ("reached", "failed"))
         first = min(at.values())
@@ -149,10 +151,11 @@ if __name__ == "__main__":
     ap.add_argument("--seed", type=int, default=55)
     ap.add_argument("--results", type=Path, default=ROOT / "runs/evaluate/results.json")
     ap.add_argument("--trial-dir", type=Path, default=ROOT / "runs/trials/default")
-    ap.add_argument("--model", type=Path, default=ROOT / "runs/default/model.pt")
+    ap.add_argument("--model", type=Path, help="default: the model the results file planned with")
     a = ap.parse_args()
     try:
-        res = main(a.task, a.trials, a.workers, a.seed, a.results, a.trial_dir, a.model)
+        model = a.model or (planning_model(a.results) if Path(a.results).is_file() else None)
+        res = main(a.task, a.trials, a.workers, a.seed, a.results, a.trial_dir, model)
     except (ValueError, FileNotFoundError) as e:
         raise SystemExit(f"error: {e}") from None
     print(json.dumps(res))

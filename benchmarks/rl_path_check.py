@@ -1,7 +1,7 @@
 """Does the learned risk rank the RL agent's path and the planner's path the right way round?
 
     python benchmarks/rl_path_check.py [--task red] [--run runs/rl_red] [--episodes 200]
-        [--trials 200] [--results runs/evaluate/results.json] [--model runs/interaction/model.pt]
+        [--trials 200] [--results runs/evaluate/results.json] [--model M]
 
 The agent (``--run``, a train_rl.py folder) flies ``--episodes`` greedy episodes to the
 task's viewpoint, seeded like ``evaluate.py``. Its most frequent successful cell sequence is
@@ -25,7 +25,7 @@ from pathlib import Path
 import envs
 from risk.learned import LearnedRisk
 from training import config as C
-from training.evaluate import EvalConfig, _run_rl, score_path, task_seeds
+from training.evaluate import EvalConfig, _run_rl, planning_model, score_path, task_seeds
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -75,9 +75,10 @@ if __name__ == "__main__":
     ap.add_argument("--episodes", type=int, default=200)
     ap.add_argument("--trials", type=int, default=200)
     ap.add_argument("--results", type=Path, default=ROOT / "runs/evaluate/results.json")
-    ap.add_argument("--model", type=Path, default=ROOT / "runs/interaction/model.pt")
+    ap.add_argument("--model", type=Path, help="default: the model the results file planned with")
     a = ap.parse_args()
     try:
-        print(json.dumps(main(a.task, a.run, a.episodes, a.trials, a.results, a.model)))
+        model = a.model or planning_model(a.results)
+        print(json.dumps(main(a.task, a.run, a.episodes, a.trials, a.results, model)))
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None

@@ -1,7 +1,7 @@
 """The taut-tether contact feature against the simulated cable: agreement and exposure.
 
     python benchmarks/tether_contacts.py [--paths 150] [--workers 2] [--seed 0]
-        [--results runs/evaluate/results.json] [--planned-trials 60] [--model runs/default/model.pt]
+        [--results runs/evaluate/results.json] [--planned-trials 60] [--model M]
 
 1. Agreement. Flies ``--paths`` paths drawn like the training paths of ``fit_risk.py``
    (the families of :func:`training.paths.random_path`, in turn), one trial each. At every
@@ -17,8 +17,9 @@
    the charged failures per link second, and the share of such states where the flight
    failed with ``tether_contact`` or ``stuck`` (the failures the contact element is
    charged with), for the training-like paths and, when ``--results`` exists, for every
-   planned path of ``evaluate.py`` (``--planned-trials`` trials each); with ``--model``
-   also the learned contact head's mean r at those states.
+   planned path of ``evaluate.py`` (``--planned-trials`` trials each); with a model
+   (``--model``, default: the one the results file planned with) also the learned contact
+   head's mean r at those states.
 
 Last line: JSON.
 """
@@ -37,6 +38,7 @@ import envs
 import risk
 from envs.trial import TrialRunner
 from training.collect_trials import trial_seed
+from training.evaluate import planning_model
 from training.paths import FAMILIES, random_path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -167,6 +169,7 @@ if __name__ == "__main__":
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--results", type=Path, default=ROOT / "runs/evaluate/results.json")
     ap.add_argument("--planned-trials", type=int, default=60)
-    ap.add_argument("--model", type=Path, default=ROOT / "runs/default/model.pt")
+    ap.add_argument("--model", type=Path, help="default: the model the results file planned with")
     a = ap.parse_args()
-    print(json.dumps(main(a.paths, a.workers, a.seed, a.results, a.planned_trials, a.model)))
+    model = a.model or (planning_model(a.results) if Path(a.results).is_file() else None)
+    print(json.dumps(main(a.paths, a.workers, a.seed, a.results, a.planned_trials, model)))

@@ -160,22 +160,23 @@ class _TetherSearch:
         (action length [m], turn [rad]) of a state reached by move j after move p (row C:
         no previous move, turn 0), from the same functions as ``risk.path_features``."""
         moves, res, c = self.prob.moves, self.prob.grid.resolution, self.prob.C
+        self.free_index = np.full(len(self.cells), -1, np.int64)
+        self.free_index[self.free] = np.arange(int(self.free.sum()))
+        if not self.joint:  # nothing reads the classes: one, so a joint row is one 0 per free cell
+            self.motions = np.zeros((1, 2))
+            self.motion_class = np.zeros((c + 1, c), np.int64)
+            return
         zero = np.zeros(moves.shape[1], np.int64)
         pairs = np.zeros((c + 1, c, 2))
         for j in range(c):
             pairs[:, j, 0] = action_length(zero, moves[j], res)
             for p in range(c):
                 pairs[p, j, 1] = turn_angle(zero, moves[p], moves[p] + moves[j])
-        if not self.joint:  # nothing reads the classes: one, so a cost row is one entry per cell
-            pairs[:] = 0.0
         self.motions, inv = np.unique(pairs.reshape(-1, 2), axis=0, return_inverse=True)
         self.motion_class = np.ascontiguousarray(inv.reshape(c + 1, c).astype(np.int64))
-        self.free_index = np.full(len(self.cells), -1, np.int64)
-        self.free_index[self.free] = np.arange(int(self.free.sum()))
-        if self.joint:
-            ctx = self.joint[0].ctx
-            self._dist = self.prob.to_pad(np.asarray(ctx.distance, float))[self.free]
-            self._vis = self.prob.to_pad(np.asarray(ctx.visibility, float))[self.free]
+        ctx = self.joint[0].ctx
+        self._dist = self.prob.to_pad(np.asarray(ctx.distance, float))[self.free]
+        self._vis = self.prob.to_pad(np.asarray(ctx.visibility, float))[self.free]
 
     def _joint_row(self, length: np.ndarray, n_contacts: int) -> np.ndarray:
         """Flat (n_free * M) cost ``-log(1 - r)`` of the joint elements at every free cell

@@ -452,3 +452,14 @@ def test_evaluate_without_a_fit_run_names_the_command(tmp_path):
     cfg = C.load(evaluate.EvalConfig, None, {"trials": 1, "fit_run": str(tmp_path / "none"), "methods": ["shortest"]})
     with pytest.raises(ValueError, match="fit_interaction.yaml"):
         evaluate.main(cfg, out=tmp_path / "ev", progress=False)
+
+
+def test_planning_model_reads_the_results_fit_run(tmp_path):
+    from training.evaluate import planning_model
+
+    f = tmp_path / "results.json"
+    f.write_text(json.dumps({"tasks": {}, "config": {"fit_run": str(tmp_path / "fit")}}))
+    assert planning_model(f) == tmp_path / "fit" / "model.pt"
+    f.write_text(json.dumps({"tasks": {}}))
+    with pytest.raises(ValueError, match="not a results file"):
+        planning_model(f)

@@ -41,7 +41,7 @@ from training import config as C
 from training.collect_trials import fly_paths, resolve, trial_seed
 from training.metrics import ci_gap, wilson_interval
 
-__all__ = ["EvalConfig", "main", "METHODS", "task_seeds"]
+__all__ = ["EvalConfig", "main", "METHODS", "task_seeds", "planning_model"]
 
 METHODS = ("risk_aware_learned", "risk_aware_default", "additive", "shortest", "rl", "rl_stochastic", "rl_per_task")
 """``rl``: the agent's greedy (deterministic) policy; ``rl_stochastic``: the same agent sampling
@@ -232,6 +232,15 @@ def _summary(outcomes: list[dict]) -> dict:
     return {"trials": n, "successes": ok, "success_rate": ok / n, "success_ci": [float(lo), float(hi)],
             "failure_rate": 1 - ok / n, "failure_ci": [float(flo), float(fhi)],
             "failure_reasons": dict(Counter(o["reason"] for o in outcomes if not o["success"]))}
+
+
+def planning_model(results: str | Path) -> Path:
+    """The model file a results file's learned planner planned with (its ``fit_run``)."""
+    try:
+        fit_run = json.loads(Path(results).read_text())["config"]["fit_run"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{results} is not a results file of evaluate.py ({e})") from None
+    return resolve(fit_run) / "model.pt"
 
 
 def task_seeds(scene, task: str, seed: int, n: int) -> list[int]:
