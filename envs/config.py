@@ -40,6 +40,7 @@ __all__ = [
     "FailureConfig",
     "StairConfig",
     "load_config",
+    "read_yaml",
     "config_hash",
     "DEFAULT_CONFIG_PATH",
 ]
@@ -513,6 +514,38 @@ def from_dict(data: dict[str, Any]) -> StairConfig:
     return validate(_build(StairConfig, data, ""))
 
 
+def read_yaml(path: str | Path, what: str = "config file") -> dict[str, Any]:
+    """The top-level mapping of the YAML file ``path`` (``{}`` for an empty file).
+
+    Raises
+    ------
+    ConfigError
+        The file is missing, unreadable, not UTF-8 text, not valid YAML (the message gives
+        the line and column) or not a mapping at the top level; the message names the file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{what} {path} does not exist")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{what} {path} is not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{what} {path} is not valid YAML{where}: {problem}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{what} {path}: expected a mapping at the top level, got {type(data).__name__}")
+    return data
+
+
 def load_config(path: str | Path | None = None, **overrides: Any) -> StairConfig:
     """Load ``path`` (default ``configs/staircase.yaml``) and apply dotted-key overrides.
 
@@ -521,9 +554,10 @@ def load_config(path: str | Path | None = None, **overrides: Any) -> StairConfig
     ConfigError
         Naming the key of an unknown or out-of-range value.
     """
+    if path is not None and not isinstance(path, (str, Path)):
+        raise ConfigError(f"config must be a StairConfig or a YAML path, got {type(path).__name__} {path!r}")
     path = Path(path) if path is not None else DEFAULT_CONFIG_PATH
-    with open(path) as fh:
-        data = yaml.safe_load(fh) or {}
+    data = read_yaml(path)
     try:
         cfg = from_dict(data)
     except ConfigError as exc:

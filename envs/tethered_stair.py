@@ -107,7 +107,10 @@ class TetheredStairEnv(gym.Env):
     def __init__(self, config: StairConfig | str | Path | None = None, render_mode: str | None = None):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        if not (config is None or isinstance(config, (StairConfig, str, Path))):
+            raise ValueError(f"config must be a StairConfig, a YAML path or None, got {type(config).__name__} {config!r}")
         self.cfg = config if isinstance(config, StairConfig) else load_config(config)
+        self._closed = False
         self.render_mode = render_mode
         self.scene = Scene(self.cfg)
         self.grid: risk.OccupancyGrid = self.scene.grid
@@ -141,7 +144,12 @@ class TetheredStairEnv(gym.Env):
         return self._goal
 
     # -- gymnasium API ----------------------------------------------------------------------
+    def _check_open(self, what: str) -> None:
+        if self._closed:
+            raise RuntimeError(f"{what}() called after close(): make a new env")
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        self._check_open("reset")
         super().reset(seed=seed)
         options = options or {}
         unknown = set(options) - {"start", "goal"}
@@ -159,6 +167,7 @@ class TetheredStairEnv(gym.Env):
         return self._obs(), self._info()
 
     def step(self, action):
+        self._check_open("step")
         if self._done:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         a = self._check_action(action)
@@ -183,6 +192,7 @@ class TetheredStairEnv(gym.Env):
         return self._obs(), 1.0 if reached else 0.0, terminated, False, self._info()
 
     def render(self):
+        self._check_open("render")
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode")
             return None
@@ -200,6 +210,7 @@ class TetheredStairEnv(gym.Env):
     def close(self):
         if getattr(self, "sim", None) is not None:
             self.sim.close()
+        self._closed = True
 
     # -- helpers -----------------------------------------------------------------------------
     def _check_action(self, action) -> int:
