@@ -24,9 +24,17 @@ a :class:`risk.JointFeatureElement`.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import io
+import json
+import os
+import re
+import uuid
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -38,9 +46,16 @@ from .features import FEATURE_NAMES, FeatureContext
 
 __all__ = ["TrialBatch", "LearnedRisk", "trial_log_likelihood", "FitResult", "fit_learned_risk"]
 
-MODEL_FORMAT = 3  # 2: batched heads (w1..b3 of shape (K, ., .)); 3: + optional interaction head
-READ_FORMATS = (2, 3)
+# 2: batched heads (w1..b3 of shape (K, ., .)); 3: + optional interaction head;
+# 4: + sha256 checksum (see _checksum), config stored as plain JSON-like data
+MODEL_FORMAT = 4
+READ_FORMATS = (2, 3, 4)
 INTERACTION = "interaction"
+# Fields of a model file: required in every format, optional before format 4, and all of them
+# (nothing else) in format 4.
+_REQUIRED_FIELDS = frozenset({"format", "feature_names", "hidden", "state_dict"})
+_FORMAT4_FIELDS = _REQUIRED_FIELDS | {"interaction", "config", "checksum"}
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 
 @dataclass
@@ -309,50 +324,124 @@ class LearnedRisk(nn.Module):
 
     # -- persistence --------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
-        """Write weights, normalisation and config atomically."""
+        """Write weights, normalisation and config atomically (format :data:`MODEL_FORMAT`).
+
+        The file holds only tensors and plain data, so :meth:`load` reads it with
+        ``torch.load(weights_only=True)``, plus a sha256 checksum over the tensors and the
+        model's identity (see :meth:`load`). :attr:`config` is stored as plain JSON-like data:
+        tuples become lists, mapping keys strings, numpy scalars and arrays Python numbers and
+        lists, dataclasses dicts, anything else its ``str`` (as ``training.config.to_dict``
+        does); the model's own :attr:`config` is left as it is.
+
+        The file is written to a temporary name unique to this process in the same folder
+        (``.<name>.<pid>.<random>.tmp``) and renamed onto ``path``, so a reader never sees half a file; the temporary file is
+        removed on any failure.
+
+        Raises
+        ------
+        ValueError
+            ``path`` is a directory, its folder does not exist, the file cannot be written
+            (the message names the path), or a tensor holds NaN or inf (such a model would
+            not load).
+        """
         path = Path(path)
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        torch.save(
-            {
-                "format": MODEL_FORMAT,
-                "feature_names": list(self.feature_names),
-                "hidden": self.hidden,
-                "interaction": self.interaction,
-                "state_dict": self.state_dict(),
-                "config": self.config,
-            },
-            tmp,
-        )
-        tmp.replace(path)
+        if path.is_dir():
+            raise ValueError(f"cannot save the model to {path}: it is a directory")
+        if not path.parent.is_dir():
+            raise ValueError(f"cannot save the model to {path}: folder {path.parent} does not exist")
+        state = {k: v.detach().to("cpu").contiguous() for k, v in self.state_dict().items()}
+        _check_tensors(state, f"cannot save the model to {path}")
+        blob: dict[str, Any] = {
+            "format": MODEL_FORMAT,
+            "feature_names": list(self.feature_names),
+            "hidden": self.hidden,
+            "interaction": self.interaction,
+            "state_dict": state,  # a plain dict: an OrderedDict's _metadata is not needed here
+            "config": _plain(self.config),
+        }
+        blob["checksum"] = _checksum(blob)
+        # Serialised in memory (the model is small): torch names the archive inside the zip
+        # after the file it writes, and the temporary name would make the bytes differ per save.
+        buf = io.BytesIO()
+        torch.save(blob, buf)
+        # pid + random part: two processes (or threads) saving the same model never share a
+        # temporary file, and a crashed writer's leftover is never picked up by another.
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+        try:
+            with open(tmp, "wb") as fh:
+                fh.write(buf.getbuffer())
+                fh.flush()
+                os.fsync(fh.fileno())  # the data is on disk before the rename makes it the model
+            tmp.replace(path)
+        except OSError as e:
+            raise ValueError(f"cannot save the model to {path}: {e}") from e
+        finally:
+            tmp.unlink(missing_ok=True)  # gone after a successful rename, removed otherwise
 
     @classmethod
     def load(cls, path: str | Path, expect: Mapping | None = None) -> LearnedRisk:
         """Load a model file; ``expect`` maps config keys to required values.
 
+        The file is read with ``torch.load(weights_only=True)``: it can hold only tensors
+        and plain data, so loading it never runs code (a pickle that would is refused as
+        corrupt). Before the module is built, every field is checked: ``format`` one of
+        :data:`READ_FORMATS`, ``feature_names`` a non-empty list of distinct known feature
+        names, ``hidden`` a positive int (not a bool), ``interaction`` a bool, ``config`` a
+        dict of plain JSON-like data, ``state_dict`` a dict of finite floating-point tensors
+        of the module's names and shapes, with ``std > 0``.
+
+        Format 4 files also carry a sha256 checksum (over format, feature_names, hidden,
+        interaction, config and every tensor's name, dtype, shape and bytes), which is
+        recomputed and must match: a changed tensor value, a flipped byte or a tampered field
+        is refused. It guards against corruption and accidental edits, not an attacker, who
+        can recompute it. Formats 2 and 3 (written before) have no checksum: they get every
+        other check, but a changed finite value in them cannot be detected. Their config may
+        only hold plain data too (files from ``training/fit_risk.py`` do).
+
         Raises
         ------
         ValueError
-            Missing or corrupt file, another format, or a config that differs from
-            ``expect`` (the message names the keys).
+            Missing, unreadable or corrupt file, another format, a field of the wrong type
+            or value, a checksum mismatch, a NaN or inf tensor (named), weights that do not
+            fit the module, or a config that differs from ``expect`` (the message names the
+            keys). Every message names the file.
         """
         path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"model file {path} does not exist")
         try:
-            blob = torch.load(path, map_location="cpu", weights_only=False)
-            fmt = blob["format"]
-            names = blob["feature_names"]
-        except Exception as e:  # noqa: BLE001 - any unpickling problem means a bad file
-            raise ValueError(f"model file {path} is corrupt or not a LearnedRisk file: {e}") from None
-        if fmt not in READ_FORMATS:
-            raise ValueError(f"model file {path} has format {fmt}, this code reads {READ_FORMATS}")
-        unknown = [n for n in names if n not in FEATURE_NAMES]
-        if unknown:
-            raise ValueError(f"model file {path} has heads for unknown features {unknown}")
-        model = cls(names, hidden=blob["hidden"], config=blob.get("config"), interaction=bool(blob.get("interaction")))
+            is_file = path.is_file()
+        except OSError as e:  # e.g. a folder on the way that cannot be searched
+            raise ValueError(f"model file {path} cannot be read: {e}") from None
+        if not is_file:
+            raise ValueError(f"model file {path} does not exist or is not a file")
         try:
-            model.load_state_dict(blob["state_dict"])
-        except (RuntimeError, KeyError) as e:
+            blob = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as e:  # noqa: BLE001 - any unzipping/unpickling problem means a bad file
+            raise ValueError(
+                f"model file {path} is corrupt or not a LearnedRisk file ({_load_error(e)}); it is read "
+                "with weights_only=True, which refuses anything but tensors and plain data"
+            ) from None
+        fields = _check_blob(blob, path)
+        if fields["format"] >= 4:
+            want = _checksum(blob)
+            if blob["checksum"] != want:
+                raise ValueError(f"model file {path} fails its checksum (file {blob['checksum']!r}, "
+                                 f"content {want!r}): it is corrupt or was modified")
+        state = blob["state_dict"]
+        names, hidden, interaction = fields["feature_names"], fields["hidden"], fields["interaction"]
+        # Names and shapes first, from a module on the meta device (no memory): a wrong
+        # ``hidden`` would otherwise allocate hidden^2 weights before load_state_dict noticed.
+        try:
+            with torch.device("meta"):
+                skeleton = cls(names, hidden=hidden, interaction=interaction)
+        except (RuntimeError, ValueError, OverflowError) as e:  # e.g. a width whose hidden^2 overflows
+            raise ValueError(
+                f"model file {path} does not fit this LearnedRisk (hidden={hidden}): {e}"
+            ) from None
+        _check_shapes(state, skeleton.state_dict(), path)
+        try:
+            model = cls(names, hidden=hidden, config=fields["config"], interaction=interaction)
+            model.load_state_dict(state)
+        except (RuntimeError, KeyError, ValueError) as e:
             raise ValueError(f"model file {path} does not fit this LearnedRisk: {e}") from None
         if expect:
             diff = {k: (model.config.get(k), v) for k, v in expect.items() if model.config.get(k) != v}
@@ -361,6 +450,159 @@ class LearnedRisk(nn.Module):
                 raise ValueError(f"model file {path} was trained with an incompatible config ({lines})")
         model.eval()
         return model
+
+
+# -- persistence helpers ----------------------------------------------------------------------
+def _plain(value: Any) -> Any:
+    """``value`` as plain data that ``torch.load(weights_only=True)`` reads and JSON can hold:
+    None, bool, int, float, str, lists and dicts with str keys. Subclasses of the scalar types
+    (numpy's float64, an IntEnum) are converted too: they pickle as their own class, which a
+    weights-only load refuses."""
+    if value is None:
+        return None
+    for tp in (bool, int, float, str):  # bool first: a bool is an int
+        if isinstance(value, tp):
+            return tp(value)
+    if isinstance(value, np.generic):
+        return _plain(value.item())
+    if isinstance(value, (np.ndarray, torch.Tensor)):
+        return _plain(value.tolist())
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return _plain(dataclasses.asdict(value))
+    if isinstance(value, Mapping):
+        return {k if isinstance(k, str) else str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return str(value)
+
+
+def _check_plain(value: Any, where: str) -> None:
+    """Raise ValueError (with ``where``, the field's path) unless ``value`` is plain data."""
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return
+    if isinstance(value, dict):
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise ValueError(f"{where} has a key {k!r} that is not a string")
+            _check_plain(v, f"{where}.{k}")
+        return
+    if isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            _check_plain(v, f"{where}[{i}]")
+        return
+    raise ValueError(f"{where} holds a {type(value).__name__}, not plain data")
+
+
+def _checksum(blob: Mapping[str, Any]) -> str:
+    """sha256 hex digest of a model blob's identity fields and state_dict tensors.
+
+    The fields go in as canonical JSON (sorted keys); each tensor, in sorted name order, as
+    its name, dtype and shape, then the raw bytes of the contiguous CPU tensor (whose length
+    the dtype and shape fix, so the stream is unambiguous).
+    """
+    h = hashlib.sha256()
+    ident = {k: blob[k] for k in ("format", "feature_names", "hidden", "interaction", "config")}
+    h.update(json.dumps(ident, sort_keys=True).encode())
+    state = blob["state_dict"]
+    for name in sorted(state):
+        t = state[name].detach().to("cpu")
+        # A fresh dense copy: .contiguous() keeps the odd stride of a size-1 dimension (which
+        # a damaged file can hold), and a byte view needs stride 1.
+        dense = torch.empty(t.shape, dtype=t.dtype).copy_(t).reshape(-1)
+        h.update(b"\0" + json.dumps([name, str(t.dtype), list(t.shape)]).encode() + b"\0")
+        h.update(dense.view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
+def _check_tensors(state: Mapping[str, torch.Tensor], prefix: str) -> None:
+    """Floating-point, dense, finite tensors and a positive ``std``: a NaN or a zero std
+    would otherwise surface only inside a planner, far from the file that caused it."""
+    for name, t in state.items():
+        if not isinstance(t, torch.Tensor) or t.layout != torch.strided or not t.is_floating_point():
+            what = type(t).__name__ if not isinstance(t, torch.Tensor) else f"{t.layout} {t.dtype} tensor"
+            raise ValueError(
+                f"{prefix}: state_dict[{name!r}] is a {what}, not a dense floating-point tensor"
+            )
+        if not bool(torch.isfinite(t).all()):
+            raise ValueError(f"{prefix}: tensor {name!r} holds NaN or inf")
+    std = state.get("std")
+    if std is not None and not bool((std > 0).all()):
+        raise ValueError(f"{prefix}: tensor 'std' (feature normalisation) must be > 0")
+
+
+def _check_blob(blob: Any, path: Path) -> dict[str, Any]:
+    """Validate the fields of a loaded model file; returns them with the old formats'
+    defaults filled in (no interaction head, empty config)."""
+    bad = f"model file {path}"
+    if not isinstance(blob, dict):
+        raise ValueError(f"{bad} is not a LearnedRisk file: it holds a {type(blob).__name__}, not a dict")
+    fmt = blob.get("format")
+    if type(fmt) is not int or fmt not in READ_FORMATS:
+        raise ValueError(f"{bad} has format {fmt!r}, this code reads {READ_FORMATS}")
+    required = _FORMAT4_FIELDS if fmt >= 4 else _REQUIRED_FIELDS
+    missing = sorted(required - blob.keys())
+    if missing:
+        raise ValueError(f"{bad} (format {fmt}) lacks the fields {missing}")
+    if fmt >= 4:
+        extra = sorted(map(str, blob.keys() - _FORMAT4_FIELDS))
+        if extra:
+            raise ValueError(f"{bad} (format {fmt}) has unknown fields {extra}")
+        if not isinstance(blob["checksum"], str):
+            raise ValueError(f"{bad}: checksum must be a str, got {type(blob['checksum']).__name__}")
+    names = blob["feature_names"]
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+        raise ValueError(f"{bad}: feature_names must be a non-empty list of str, got {names!r}")
+    unknown = [n for n in names if n not in FEATURE_NAMES]
+    if unknown:
+        raise ValueError(f"{bad} has heads for unknown features {unknown}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"{bad}: feature_names repeat a feature: {names}")
+    hidden = blob["hidden"]
+    if type(hidden) is not int or hidden < 1:  # type(): a bool is an int, and not a width
+        raise ValueError(f"{bad}: hidden must be a positive int, got {hidden!r}")
+    interaction = blob.get("interaction", False)
+    if type(interaction) is not bool:
+        raise ValueError(f"{bad}: interaction must be a bool, got {interaction!r}")
+    if interaction and tuple(names) != FEATURE_NAMES:
+        raise ValueError(
+            f"{bad}: an interaction head needs the features {FEATURE_NAMES} in order, got {names}"
+        )
+    config = blob.get("config", {})
+    if config is None and fmt < 4:  # an old model saved without a config
+        config = {}
+    if not isinstance(config, dict):
+        raise ValueError(f"{bad}: config must be a dict, got {type(config).__name__}")
+    try:
+        _check_plain(config, f"{bad}: config")
+    except RecursionError:  # unpickling nests iteratively, the check recurses
+        raise ValueError(f"{bad}: config is nested too deeply") from None
+    state = blob["state_dict"]
+    if not isinstance(state, dict) or not all(isinstance(k, str) for k in state):
+        raise ValueError(f"{bad}: state_dict must be a dict of named tensors, got {type(state).__name__}")
+    _check_tensors(state, bad)
+    return {"format": fmt, "feature_names": names, "hidden": hidden, "interaction": interaction,
+            "config": config}
+
+
+def _check_shapes(state: Mapping[str, torch.Tensor], want: Mapping[str, torch.Tensor], path: Path) -> None:
+    missing, extra = sorted(want.keys() - state.keys()), sorted(state.keys() - want.keys())
+    if missing or extra:
+        raise ValueError(f"model file {path} does not fit this LearnedRisk: missing tensors {missing}, "
+                         f"unexpected tensors {extra}")
+    for name, w in want.items():
+        if tuple(state[name].shape) != tuple(w.shape):
+            raise ValueError(f"model file {path} does not fit this LearnedRisk: tensor {name!r} has shape "
+                             f"{tuple(state[name].shape)}, the model needs {tuple(w.shape)}")
+
+
+def _load_error(e: Exception) -> str:
+    """A short reason from a torch.load failure. A weights-only refusal's message starts with
+    advice to load with weights_only=False, which is exactly what must not be done: keep
+    only its paragraph naming what was refused."""
+    parts = [p.strip() for p in _ANSI.sub("", str(e)).split("\n\n") if p.strip()]
+    if len(parts) > 1 and parts[0].startswith("Weights only load failed"):
+        parts = parts[1:]
+    return f"{type(e).__name__}: {parts[0] if parts else 'no detail'}"
 
 
 @dataclass
