@@ -13,7 +13,7 @@ from envs.config import ConfigError, load_config
 @pytest.mark.parametrize(
     "content, needle",
     [
-        (b"grid: {resolution: [1,\n", "not valid YAML at line"),
+        (b"grid: {resolution: [1,\n", "not valid YAML: line"),
         (b"\xff\xfe\x00\x01binary", "not UTF-8"),
         (b"- 1\n- 2\n", "expected a mapping"),
     ],

@@ -17,9 +17,9 @@ from typing import Any
 
 import yaml
 
-from envs.config import ConfigError, coerce
+from envs.config import ConfigError, coerce, read_yaml, yaml_problem
 
-__all__ = ["ConfigError", "load", "load_section", "to_dict", "config_hash", "parse_overrides", "SECTIONS"]
+__all__ = ["ConfigError", "load", "load_section", "to_dict", "config_hash", "parse_overrides", "read_yaml", "SECTIONS"]
 
 SECTIONS = ("fit", "rl", "evaluate")
 """Sections of a shared config file (e.g. configs/quick.yaml), one per script."""
@@ -63,17 +63,36 @@ def _merge(base: Any, data: dict, prefix: str = "") -> Any:
 
 
 def parse_overrides(items: list[str] | None) -> dict:
-    """``["a.b=3", "c=x"]`` -> nested dict, values parsed as YAML scalars."""
+    """``["a.b=3", "c=x"]`` -> nested dict, values parsed as YAML scalars.
+
+    A later override of the same key wins (``a=1 a=2`` sets 2). Overrides that set a key
+    both as a whole and inside it (``a=1 a.b=2``, in either order) clash: ConfigError
+    naming both.
+    """
     out: dict = {}
+    given: dict[tuple[str, ...], str] = {}  # dotted key of each override -> the override
     for item in items or []:
         if "=" not in item:
             raise ConfigError(f"override {item!r} must look like key=value")
         key, raw = item.split("=", 1)
+        parts = tuple(key.split("."))
+        if not all(p.strip() for p in parts):
+            raise ConfigError(f"override {item!r}: empty key in {key!r}")
+        for other, before in given.items():
+            n = min(len(other), len(parts))
+            if other != parts and other[:n] == parts[:n]:
+                whole = ".".join(parts[:n])
+                raise ConfigError(f"overrides {before!r} and {item!r} clash: one sets {whole} as a whole, "
+                                  "the other a key inside it")
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError as e:
+            raise ConfigError(f"override {item!r}: value is not valid YAML ({yaml_problem(e)})") from None
+        given[parts] = item
         node = out
-        parts = key.split(".")
         for p in parts[:-1]:
             node = node.setdefault(p, {})
-        node[parts[-1]] = yaml.safe_load(raw)
+        node[parts[-1]] = value
     return out
 
 
@@ -88,15 +107,7 @@ def _deep_update(a: dict, b: dict) -> dict:
 
 def load(cls: type, path: str | Path | None = None, overrides: dict | None = None):
     """Defaults of ``cls``, overridden by the YAML at ``path``, then by ``overrides``."""
-    data: dict = {}
-    if path is not None:
-        p = Path(path)
-        if not p.is_file():
-            raise ConfigError(f"config file {p} does not exist")
-        loaded = yaml.safe_load(p.read_text()) or {}
-        if not isinstance(loaded, dict):
-            raise ConfigError(f"{p}: expected a mapping at the top level")
-        data = loaded
+    data: dict = {} if path is None else read_yaml(path)
     if overrides:
         data = _deep_update(data, overrides)
     return _merge(cls(), data)
@@ -109,16 +120,15 @@ def load_section(cls: type, path: str | Path, section: str, overrides: dict | No
     (missing = defaults). Otherwise the whole file configures ``cls``.
     """
     p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"config file {p} does not exist")
-    raw = yaml.safe_load(p.read_text()) or {}
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{p}: expected a mapping at the top level")
+    raw = read_yaml(p)
     if any(k in SECTIONS for k in raw):
         unknown = [k for k in raw if k not in SECTIONS]
         if unknown:
             raise ConfigError(f"{p}: unknown section(s) {unknown}; sections are {SECTIONS}")
-        data = dict(raw.get(section) or {})
+        data = raw.get(section) or {}
+        if not isinstance(data, dict):
+            raise ConfigError(f"{p}: section {section!r} must be a mapping, got {data!r}")
+        data = dict(data)
     else:
         data = raw
     return _merge(cls(), _deep_update(data, overrides or {}))

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import shlex
 import sys
@@ -40,6 +41,7 @@ from training import atomic
 from training import config as C
 from training.collect_trials import fly_paths, resolve, trial_seed
 from training.metrics import ci_gap, wilson_interval
+from training.workers import die_with_parent
 
 __all__ = ["EvalConfig", "main", "METHODS", "task_seeds", "planning_model"]
 
@@ -88,6 +90,10 @@ class EvalConfig:
             raise C.ConfigError(f"methods: unknown or empty {bad}; known: {METHODS}")
         if self.trials < 1:
             raise C.ConfigError(f"trials must be >= 1, got {self.trials}")
+        if self.rl_max_steps < 1:
+            raise C.ConfigError(f"rl_max_steps must be >= 1, got {self.rl_max_steps}")
+        if self.workers < 0:
+            raise C.ConfigError(f"workers must be >= 0 (0 = cores), got {self.workers}")
         if not self.tasks:
             raise C.ConfigError("tasks must name at least one viewpoint")
         if not isinstance(self.rl_task_runs, dict):
@@ -107,7 +113,10 @@ _AGENT = None
 
 
 def _init_agent(scene: str, model_path: str, max_steps: int) -> None:
+    """Pool initializer of the RL episode workers: loads the agent and its env once."""
     global _AGENT
+    if multiprocessing.parent_process() is not None:  # first, in a worker: never outlive the evaluation
+        die_with_parent()
     import gymnasium as gym
     from stable_baselines3 import DQN, PPO
 
@@ -147,9 +156,18 @@ def _episodes(jobs: list[tuple[int, tuple, int, bool]]) -> list[tuple[int, dict]
     return out
 
 
-def _run_rl(cfg: EvalConfig, run: str, goal, seeds, progress: bool, deterministic: bool = True) -> list[dict]:
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+def _agent_pool(cfg: EvalConfig, model_path: str | Path, workers: int):
+    """Process pool of ``workers`` spawned RL episode workers (:func:`_init_agent`), each of
+    which exits when this process dies."""
+    from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
+
+    return ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_agent,
+                               initargs=(str(resolve(cfg.scene)), str(model_path), cfg.rl_max_steps))
+
+
+def _run_rl(cfg: EvalConfig, run: str, goal, seeds, progress: bool, deterministic: bool = True) -> list[dict]:
+    from concurrent.futures import as_completed
 
     from tqdm import tqdm
 
@@ -162,8 +180,7 @@ def _run_rl(cfg: EvalConfig, run: str, goal, seeds, progress: bool, deterministi
     workers = cfg.workers or os.cpu_count() or 1
     bar = tqdm(total=len(jobs), desc=f"rl episodes ({'greedy' if deterministic else 'sampled'})", unit="ep",
                disable=not progress)
-    with ProcessPoolExecutor(min(workers, len(chunks)), mp_context=get_context("spawn"), initializer=_init_agent,
-                             initargs=(str(resolve(cfg.scene)), str(model_path), cfg.rl_max_steps)) as ex:
+    with _agent_pool(cfg, model_path, min(workers, len(chunks))) as ex:
         for fut in as_completed([ex.submit(_episodes, c) for c in chunks]):
             for i, r in fut.result():
                 res[i] = r
@@ -260,8 +277,7 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
     import envs
     from risk.learned import LearnedRisk
 
-    out_dir = Path(out) if out is not None else resolve(f"runs/{cfg.name}")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = atomic.prepare_out(Path(out) if out is not None else resolve(f"runs/{cfg.name}"))
     (out_dir / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
     scene = envs.Scene(envs.load_config(resolve(cfg.scene)))
     model_file = resolve(cfg.fit_run) / "model.pt"

@@ -150,8 +150,7 @@ def _default_curve_risk(batch: TrialBatch) -> np.ndarray:
 def main(cfg: FitConfig, out: str | Path | None = None, progress: bool = True) -> Path:
     """Run the whole job; returns the output folder."""
     t0 = time.perf_counter()
-    out_dir = Path(out) if out is not None else resolve(f"runs/{cfg.name}")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = atomic.prepare_out(Path(out) if out is not None else resolve(f"runs/{cfg.name}"))
     (out_dir / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
 
     trial_dir = collect(cfg.collect, resume=True, progress=progress)
@@ -231,7 +230,10 @@ def parse(argv: list[str] | None = None) -> tuple[FitConfig, Path | None]:
     a = ap.parse_args(argv)
     over = C.parse_overrides(a.overrides)
     if a.workers is not None:
-        over.setdefault("collect", {})["workers"] = a.workers
+        if not isinstance(over.setdefault("collect", {}), dict):
+            raise C.ConfigError(f"--workers {a.workers} and override 'collect={over['collect']}' clash: "
+                                "set collect.workers instead")
+        over["collect"]["workers"] = a.workers
     path = a.config or resolve("configs/fit_risk.yaml")
     return C.load_section(FitConfig, path, "fit", over), (Path(a.out) if a.out else None)
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import sys
 import time
@@ -29,8 +30,10 @@ from tqdm import tqdm
 from training import atomic
 from training import config as C
 from training.collect_trials import resolve
+from training.workers import die_with_parent
 
-__all__ = ["RLConfig", "TaskWrapper", "GoalShaping", "geodesic_distance", "shaping_coef", "make_env", "main"]
+__all__ = ["RLConfig", "TaskWrapper", "GoalShaping", "geodesic_distance", "shaping_coef", "make_env", "make_venv",
+           "checkpoints", "latest_checkpoint", "main"]
 
 ALGOS = ("ppo", "dqn")
 DQN_TRAIN_FREQ = 4
@@ -66,7 +69,8 @@ class RLConfig:
     batch_size: int = 128
     """Minibatch size."""
     checkpoint_every: int = 5_000
-    """Save a checkpoint every this many env steps (0 = none)."""
+    """Save a checkpoint every this many env steps (0 = none; at most one per step of the
+    ``n_envs`` envs)."""
     shaping: float = 0.05
     """Progress shaping for training, reward per cell of free-space distance gained towards
     the goal (:class:`GoalShaping`); 0 = the env's sparse reward only."""
@@ -77,13 +81,28 @@ class RLConfig:
     """PPO entropy bonus (keeps exploring the 26 moves); unused by DQN."""
 
     def validate(self) -> None:
+        """Raise ConfigError, naming the key, for a value SB3 would reject, crash on or
+        misuse (``checkpoint_every < 0`` would save a checkpoint at every step)."""
+        if not self.name.strip():
+            raise C.ConfigError("name must not be empty")
         if self.algo not in ALGOS:
             raise C.ConfigError(f"algo must be one of {ALGOS}, got {self.algo!r}")
-        for k in ("total_timesteps", "n_envs", "max_episode_steps", "n_steps", "batch_size"):
+        for k in ("total_timesteps", "n_envs", "max_episode_steps", "n_steps"):
             if getattr(self, k) < 1:
                 raise C.ConfigError(f"{k} must be >= 1, got {getattr(self, k)}")
-        if self.batch_size < 2:
-            raise C.ConfigError("batch_size must be > 1")
+        if self.batch_size < 2:  # SB3 PPO: advantage normalisation of one sample is NaN
+            raise C.ConfigError(f"batch_size must be > 1, got {self.batch_size}")
+        if self.algo == "ppo" and self.n_steps * self.n_envs < 2:
+            raise C.ConfigError(f"n_steps * n_envs must be > 1 for PPO, got n_steps={self.n_steps} "
+                                f"and n_envs={self.n_envs}")
+        if not self.learning_rate > 0:
+            raise C.ConfigError(f"learning_rate must be > 0, got {self.learning_rate}")
+        if not 0 < self.gamma <= 1:
+            raise C.ConfigError(f"gamma must be in (0, 1], got {self.gamma}")
+        if self.checkpoint_every < 0:
+            raise C.ConfigError(f"checkpoint_every must be >= 0 (0 = no checkpoints), got {self.checkpoint_every}")
+        if not 0 <= self.seed <= 2**32 - 1 - self.n_envs:  # numpy seeds; env i gets seed + i
+            raise C.ConfigError(f"seed must be in [0, 2**32 - 1 - n_envs], got {self.seed}")
         if not self.tasks:
             raise C.ConfigError("tasks must name at least one goal")
         if self.shaping < 0:
@@ -238,6 +257,8 @@ def make_env(scene_path: str, goals: list, max_steps: int, rank: int, seed: int,
     """Env factory for SB3 vec envs (picklable: module-level)."""
 
     def _init():
+        if multiprocessing.parent_process() is not None:  # a SubprocVecEnv worker, not DummyVecEnv
+            die_with_parent()
         from stable_baselines3.common.monitor import Monitor
 
         import envs  # noqa: F401 - registers TetheredStair-v0
@@ -253,6 +274,18 @@ def make_env(scene_path: str, goals: list, max_steps: int, rank: int, seed: int,
         return env
 
     return _init
+
+
+def make_venv(cfg: RLConfig, scene_path: str, goals: list):
+    """The training envs of ``cfg``, seeded: a SubprocVecEnv of ``n_envs`` spawned workers
+    (each exits when this process dies: :func:`make_env`), or a DummyVecEnv for one env."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    fns = [make_env(scene_path, goals, cfg.max_episode_steps, i, cfg.seed, cfg.shaping, cfg.gamma)
+           for i in range(cfg.n_envs)]
+    venv = SubprocVecEnv(fns, start_method="spawn") if cfg.n_envs > 1 else DummyVecEnv(fns)
+    venv.seed(cfg.seed)
+    return venv
 
 
 class _Progress:
@@ -330,38 +363,70 @@ class _Curve:
         return L()
 
 
-def latest_checkpoint(folder: Path, algo: str) -> tuple[Path, int] | None:
-    """Newest ``<algo>_<steps>_steps.zip`` in ``folder`` and its step count (None if none)."""
-    best = None
+def checkpoints(folder: Path, algo: str) -> list[tuple[Path, int]]:
+    """The ``<algo>_<steps>_steps.zip`` files in ``folder`` with their step counts, newest first."""
+    found = []
     for f in Path(folder).glob(f"{algo}_*_steps.zip"):
         try:
-            steps = int(f.stem.split("_")[-2])
+            found.append((f, int(f.stem.split("_")[-2])))
         except ValueError:
             continue
-        if best is None or steps > best[1]:
-            best = (f, steps)
-    return best
+    return sorted(found, key=lambda c: c[1], reverse=True)
+
+
+def latest_checkpoint(folder: Path, algo: str) -> tuple[Path, int] | None:
+    """Newest ``<algo>_<steps>_steps.zip`` in ``folder`` and its step count (None if none)."""
+    found = checkpoints(folder, algo)
+    return found[0] if found else None
+
+
+def load_checkpoint(cls, found: list[tuple[Path, int]], venv):
+    """The newest of ``found`` (newest first) that loads, as a model of ``cls`` on ``venv``.
+
+    A checkpoint that does not load (truncated by a crash mid-save, corrupted) is named in a
+    warning on stderr and the next older one is tried. Raises ConfigError listing them all
+    when none loads.
+    """
+    bad = []
+    for f, _ in found:
+        try:
+            return cls.load(f, env=venv, device="cpu")
+        except Exception as e:  # noqa: BLE001 - SB3/torch/zip raise many kinds for a broken file
+            why = (str(e).strip().splitlines() or [""])[0] or type(e).__name__
+            bad.append(f"{f.name} ({why})")
+            print(f"warning: --resume: cannot load checkpoint {f} ({why}); trying an older one", file=sys.stderr)
+    folder = found[0][0].parent if found else "?"
+    raise C.ConfigError(f"--resume: no checkpoint in {folder} loads: {'; '.join(bad)}; "
+                        "delete the broken ones to resume from an older one, or start afresh without --resume")
 
 
 def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False) -> Path:
     """Train and save; returns the output folder (model.zip, config.yaml, train.json).
 
-    With ``resume``, training continues from the newest checkpoint in the folder (same
-    config), so an interrupted run loses at most ``checkpoint_every`` steps.
+    With ``resume``, training continues from the newest checkpoint in the folder that loads
+    (same config; a broken newer one, e.g. cut short by a crash mid-save, is named on stderr
+    and skipped), so an interrupted run loses at most ``checkpoint_every`` steps.
+
+    Raises
+    ------
+    ValueError
+        ConfigError for a bad setting or a resume that cannot continue, OutDirError
+        (``cannot write --out X: why``) for an output folder that cannot be written.
     """
     from stable_baselines3 import DQN, PPO
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.utils import set_random_seed
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     import envs
 
-    out_dir = Path(out) if out is not None else resolve(f"runs/{cfg.name}")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    ckpt = latest_checkpoint(out_dir / "checkpoints", cfg.algo) if resume else None
-    if ckpt is not None and (out_dir / "config.yaml").exists():
+    cfg.validate()  # also a config built without C.load
+    out_dir = atomic.prepare_out(Path(out) if out is not None else resolve(f"runs/{cfg.name}"))
+    found = checkpoints(out_dir / "checkpoints", cfg.algo) if resume else []
+    if found and (out_dir / "config.yaml").exists():
         # Training for longer is a resume; anything else changed is another run.
-        before = yaml.safe_load((out_dir / "config.yaml").read_text()) or {}
+        before = C.read_yaml(out_dir / "config.yaml") or {}
+        if not isinstance(before, dict):
+            raise C.ConfigError(f"--resume: {out_dir / 'config.yaml'} is not a config mapping; use another --out")
         now = C.to_dict(cfg)
         changed = sorted(k for k in set(before) | set(now) if k != "total_timesteps" and before.get(k) != now.get(k))
         if changed:
@@ -371,41 +436,39 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False) -> 
     scene = envs.Scene(envs.load_config(scene_path))
     goals = task_goals(scene, cfg.tasks, np.random.default_rng(cfg.seed))
     set_random_seed(cfg.seed)
-    fns = [make_env(scene_path, goals, cfg.max_episode_steps, i, cfg.seed, cfg.shaping, cfg.gamma)
-           for i in range(cfg.n_envs)]
-    venv = SubprocVecEnv(fns, start_method="spawn") if cfg.n_envs > 1 else DummyVecEnv(fns)
-    venv.seed(cfg.seed)
+    venv = make_venv(cfg, scene_path, goals)
     try:
-        import tensorboard  # noqa: F401
+        try:
+            import tensorboard  # noqa: F401
 
-        tb = str(out_dir / "tb")
-    except ImportError:
-        tb = None
-    common = dict(learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed, verbose=0,
-                  tensorboard_log=tb, device="cpu")
-    done = 0
-    if ckpt is not None:
-        model = (PPO if cfg.algo == "ppo" else DQN).load(ckpt[0], env=venv, device="cpu")
-        done = model.num_timesteps
-    elif cfg.algo == "ppo":
-        model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, ent_coef=cfg.ent_coef, **common)
-    else:
-        model = DQN("MlpPolicy", venv, batch_size=cfg.batch_size, train_freq=DQN_TRAIN_FREQ,
-                    learning_starts=min(1000, cfg.total_timesteps // 4),
-                    **common)
-    curve: list[tuple] = []  # (env steps, success rate, progress)
-    curve_file = out_dir / "learning_curve.json"
-    if ckpt is not None and curve_file.is_file():  # a resumed run keeps the curve of its earlier part
-        curve += [tuple(p) for p in json.loads(curve_file.read_text()) if p[0] <= done]
-    callbacks = [_Progress(done + steps_to_run(cfg, cfg.total_timesteps - done), done), _Curve(curve, curve_file)]
-    if cfg.shaping > 0:
-        callbacks.append(_Anneal(cfg))
-    if cfg.checkpoint_every:
-        callbacks.append(CheckpointCallback(max(1, cfg.checkpoint_every // cfg.n_envs), str(out_dir / "checkpoints"),
-                                            name_prefix=cfg.algo))
-    t0 = time.perf_counter()
-    try:
-        model.learn(max(0, cfg.total_timesteps - done), callback=CallbackList(callbacks), reset_num_timesteps=ckpt is None)
+            tb = str(out_dir / "tb")
+        except ImportError:
+            tb = None
+        common = dict(learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed, verbose=0,
+                      tensorboard_log=tb, device="cpu")
+        done = 0
+        if found:  # the newest checkpoint that loads; broken newer ones are named and skipped
+            model = load_checkpoint(PPO if cfg.algo == "ppo" else DQN, found, venv)
+            done = model.num_timesteps
+        elif cfg.algo == "ppo":
+            model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, ent_coef=cfg.ent_coef,
+                        **common)
+        else:
+            model = DQN("MlpPolicy", venv, batch_size=cfg.batch_size, train_freq=DQN_TRAIN_FREQ,
+                        learning_starts=min(1000, cfg.total_timesteps // 4),
+                        **common)
+        curve: list[tuple] = []  # (env steps, success rate, progress)
+        curve_file = out_dir / "learning_curve.json"
+        if found and curve_file.is_file():  # a resumed run keeps the curve of its earlier part
+            curve += [tuple(p) for p in json.loads(curve_file.read_text()) if p[0] <= done]
+        callbacks = [_Progress(done + steps_to_run(cfg, cfg.total_timesteps - done), done), _Curve(curve, curve_file)]
+        if cfg.shaping > 0:
+            callbacks.append(_Anneal(cfg))
+        if cfg.checkpoint_every:
+            callbacks.append(CheckpointCallback(max(1, cfg.checkpoint_every // cfg.n_envs),
+                                                str(out_dir / "checkpoints"), name_prefix=cfg.algo))
+        t0 = time.perf_counter()
+        model.learn(max(0, cfg.total_timesteps - done), callback=CallbackList(callbacks), reset_num_timesteps=not found)
     finally:
         venv.close()
     seconds = time.perf_counter() - t0
