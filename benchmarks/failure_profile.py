@@ -10,6 +10,10 @@ for the first start cell (in index order) where the whole path is free and match
 scene change moves the paths with it. Last line: JSON with the rates.
 
     python benchmarks/failure_profile.py [--trials 200] [--workers 2] [--viewpoint-trials N]
+        [--physics configs/physics_continuous.yaml] [--off turbulence snags ...]
+
+``--physics`` merges a simulator overlay over the scene file; ``--off`` switches stochastic
+channels off (:data:`CHANNELS`), as ``benchmarks/ablation.py`` does in turn.
 """
 
 from __future__ import annotations
@@ -17,15 +21,18 @@ from __future__ import annotations
 import argparse
 import json
 from dataclasses import dataclass
-from multiprocessing import Pool
+from multiprocessing import get_context
 
 import numpy as np
+from tqdm import tqdm
 
 import risk
 from envs import reference_paths
+from envs.config import StairConfig, load_config
 from envs.scene import Scene
 from envs.trial import TrialRunner
 from training.metrics import wilson_interval
+from training.workers import die_with_parent
 
 FEATURES = {name: i for i, name in enumerate(risk.FEATURE_NAMES)}
 
@@ -139,6 +146,19 @@ def families(scene: Scene) -> dict[str, list[tuple[str, list]]]:
               Want(all=(("distance", 0.35, 9.0), ("visibility", lo, hi), ("tether_contacts", 1, 1)), tether_target=2.2))
         for lab, lo, hi in (("1", 1.0, 1.0), ("0.3-0.6", 0.3, 0.6), ("0", 0.0, 0.0))
     ]
+    # Near obstacles: from one start 1-2 cells off a surface, in full view, cable free, a
+    # straight face line, the same line with a 180-degree reversal half way, and a line of
+    # sqrt3-cell moves: what turning back and flying faster do near the same obstacles.
+    near = Want(all=(("distance", 0.24, 0.51), ("visibility", 1.0, 1.0), ("tether_contacts", 0, 0)), tether_target=2.0)
+    for ax, diag in (((0, 1, 0), (1, 1, -1)), ((1, 0, 0), (1, 1, -1)), ((0, 1, 0), (1, 1, 1)), ((1, 0, 0), (1, -1, -1)),
+                     ((0, 1, 0), (-1, 1, -1)), ((0, -1, 0), (1, -1, -1)), ((-1, 0, 0), (-1, 1, -1)), ((0, 0, -1), (1, 1, -1))):
+        back = tuple(-v for v in ax)
+        try:
+            fam["near_obstacle"] = list(zip(("straight", "reversal", "sqrt3"),
+                                            place(scene, [[ax] * 4, [ax, ax, back, back], [diag] * 4], near)))
+            break
+        except RuntimeError:
+            continue
     fam["checks"] = [
         level("short_straight_open", [Y] * 4, Want(all=OPEN)),
         ("railing_sharp_turns", railing_zigzag(scene)),
@@ -165,27 +185,59 @@ def railing_zigzag(scene: Scene) -> list[tuple]:
     raise RuntimeError("no railing-hugging zigzag on this grid")
 
 
+CHANNELS: dict[str, dict[str, object]] = {
+    "turbulence": {"disturbances.turbulence_base": 0.0, "disturbances.turbulence_wall": 0.0,
+                   "disturbances.turbulence_gap": 0.0, "disturbances.tether_sway": 0.0},
+    "localisation": {"disturbances.loc_noise_base": 0.0, "disturbances.loc_noise_vis": 0.0,
+                     "disturbances.loc_noise_range": 0.0, "disturbances.vel_noise": 0.0},
+    "snags": {"disturbances.snag_rate": 0.0},
+    "cable": {"tether.enabled": False},
+}
+"""The stochastic channels of the simulator and the settings that switch each off:
+confined-flow turbulence (and the gusts' tug on the cable), localisation noise (camera,
+tether angle, velocity), snags, and the cable itself (an untethered UAV)."""
+
+
+def profile_config(physics: str | None = None, off=()) -> StairConfig:
+    """The default scene with the simulator overlay ``physics`` and the channels ``off``."""
+    unknown = sorted(set(off) - set(CHANNELS))
+    if unknown:
+        raise ValueError(f"unknown channel(s) {unknown}; channels are {sorted(CHANNELS)}")
+    overrides: dict[str, object] = {}
+    for ch in off:
+        overrides.update(CHANNELS[ch])
+    return load_config(overlay=physics, **overrides)
+
+
 _RUNNER: TrialRunner | None = None
 
 
-def _fly(job):
+def _init(cfg: StairConfig) -> None:
     global _RUNNER
-    if _RUNNER is None:
-        _RUNNER = TrialRunner()
+    die_with_parent()
+    _RUNNER = TrialRunner(cfg)
+
+
+def _fly(job):
     path, seed = job
     return _RUNNER.fly_path(path, seed).failure_reason
 
 
-def main(trials: int = 200, workers: int = 2, viewpoint_trials: int | None = None) -> dict:
-    r = TrialRunner()
+def main(trials: int = 200, workers: int = 2, viewpoint_trials: int | None = None,
+         physics: str | None = None, off=(), quiet: bool = False) -> dict:
+    cfg = profile_config(physics, off)
+    r = TrialRunner(cfg)
     ctx = r.scene.feature_context
     cases = [(fam, lab, path) for fam, items in families(r.scene).items() for lab, path in items]
-    cases += [("viewpoints", k, v) for k, v in reference_paths(r.scene).items()]
+    if viewpoint_trials != 0:
+        cases += [("viewpoints", k, v) for k, v in reference_paths(r.scene).items()]
     r.close()
     n_of = [viewpoint_trials or trials if fam == "viewpoints" else trials for fam, _, _ in cases]
     jobs = [(path, s) for (_, _, path), n in zip(cases, n_of) for s in range(n)]
-    with Pool(workers) as pool:
-        reasons = pool.map(_fly, jobs, chunksize=max(1, trials // 4))
+    with get_context("spawn").Pool(workers, initializer=_init, initargs=(cfg,)) as pool:
+        reasons = list(tqdm(pool.imap(_fly, jobs, chunksize=max(1, trials // 8)), total=len(jobs),
+                            desc="failure profile" + (f" (off: {', '.join(off)})" if off else ""), unit="trial",
+                            disable=quiet))
     out: dict = {}
     first = np.concatenate([[0], np.cumsum(n_of)])
     for i, (fam, lab, path) in enumerate(cases):
@@ -195,11 +247,13 @@ def main(trials: int = 200, workers: int = 2, viewpoint_trials: int | None = Non
         lo, hi = (float(v) for v in wilson_interval(k, n))
         f = risk.path_features(ctx, path)
         counts = {x: rs.count(x) for x in sorted(set(rs) - {None})}
-        print(f"{fam:14s} {lab:20s} n={len(path):2d} trials={n} fail={k / n:.3f} [{lo:.3f}, {hi:.3f}] "
+        if not quiet:
+            print(f"{fam:14s} {lab:20s} n={len(path):2d} trials={n} fail={k / n:.3f} [{lo:.3f}, {hi:.3f}] "
               f"min_dist={f[:, 0].min():.2f} min_vis={f[:, 1].min():.2f} max_turn={f[:, 3].max():.2f} "
-              f"max_len={f[:, 2].max():.2f} tether={f[:, 4].mean():.2f} contacts={f[:, 5].max():.0f} {counts} "
-              f"start={path[0]}")
-        out.setdefault(fam, {})[lab] = {"rate": round(k / n, 4), "ci95": [round(float(lo), 4), round(float(hi), 4)], "trials": n}
+                  f"max_len={f[:, 2].max():.2f} tether={f[:, 4].mean():.2f} contacts={f[:, 5].max():.0f} {counts} "
+                  f"start={path[0]}")
+        out.setdefault(fam, {})[lab] = {"rate": round(k / n, 4), "ci95": [round(float(lo), 4), round(float(hi), 4)],
+                                        "trials": n, "reasons": counts}
     return out
 
 
@@ -207,6 +261,12 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--trials", type=int, default=200)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--viewpoint-trials", type=int, default=None, help="trials per reference path (default --trials)")
+    ap.add_argument("--viewpoint-trials", type=int, default=None,
+                    help="trials per reference path (default --trials; 0 leaves them out)")
+    ap.add_argument("--physics", default=None, help="simulator overlay, e.g. configs/physics_continuous.yaml")
+    ap.add_argument("--off", nargs="*", default=(), help=f"channels switched off: {sorted(CHANNELS)}")
     a = ap.parse_args()
-    print(json.dumps(main(a.trials, a.workers, a.viewpoint_trials)))
+    try:
+        print(json.dumps(main(a.trials, a.workers, a.viewpoint_trials, a.physics, tuple(a.off))))
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None

@@ -41,6 +41,7 @@ __all__ = [
     "StairConfig",
     "load_config",
     "read_yaml",
+    "yaml_problem",
     "config_hash",
     "DEFAULT_CONFIG_PATH",
 ]
@@ -173,6 +174,27 @@ class SimConfig:
     """A move not finished after this time [s] is a 'stuck' failure."""
     solver_iterations: int = 30
     """pybullet constraint solver iterations."""
+    flight: str = "stop"
+    """How a path is flown. ``"stop"`` (the simulator up to issue 17, kept until every
+    number is re-measured on the new one): each move a minimum-jerk hop at
+    ``cruise_speed`` ending at rest, the turn/length wake pulse of ``disturbances``, and
+    the snag / contact timers of ``failure``. ``"continuous"``: one trajectory through the
+    cell centres, ``move_time`` per move, a state reached when the UAV passes within
+    ``acceptance_radius``; no pulse, no timers (see :mod:`envs.flight`)."""
+    move_time: float = 0.5
+    """Continuous flight: time [s] the reference takes for every lattice move, whatever its
+    length (a lattice planner's timing: a face move of 0.25 m at 0.5 m/s, a 3-D diagonal at
+    0.87 m/s, indoor speeds of a small quadrotor)."""
+    acceptance_radius: float = 0.1
+    """Continuous flight: a state counts as reached when the estimated position passes
+    within this distance [m] of its centre (PX4's mission acceptance radius, scaled to the
+    0.25 m cells: 0.4 cell, so a reached state is nearer its own centre than any other)."""
+    reference_tau: float = 0.1
+    """Continuous flight: time constant [s] with which the reference velocity turns onto a
+    new leg (first-order, position pulled back onto the leg at the critically damped rate
+    1/(4 tau)). 0.1 s: the setpoint is on the new leg within ~0.3 s, well inside one
+    move_time; the position loop's own bandwidth (sqrt(kp) = 2.4 rad/s) is far lower, so
+    a sharp turn at speed asks for more than the vehicle can give."""
 
 
 @dataclass(frozen=True)
@@ -279,7 +301,16 @@ class DisturbanceConfig:
     snag_rate: float = 0.07
     """Snag hazard [1/s] per link touching an obstacle."""
     snag_release_rate: float = 0.7
-    """Rate [1/s] at which a snagged link frees itself."""
+    """``sim.flight: stop`` only: rate [1/s] at which a snagged link frees itself."""
+    snag_hold: float = 2.0
+    """Continuous flight: mean holding force [N] of a snag. A caught link is pinned by a
+    constraint of limited force, drawn per snag from an exponential distribution with this
+    mean (the friction of a cable wedged on an edge, mu N, with an unknown normal force).
+    2 N: about a fifth of the 1 kg UAV's thrust margin ((2.2 - 1) m g = 11.8 N), so most
+    snags can be pulled free and some hold."""
+    snag_slip: float = 0.05
+    """Continuous flight: a snag lets go when its link has been dragged this far [m] from
+    where it caught (the cable slid off the edge: about two cable diameters)."""
 
 
 @dataclass(frozen=True)
@@ -293,7 +324,12 @@ class FailureConfig:
     lost_localisation_time: float = 1.0
     """A snag held this long [s] loses localisation: a 'tether_contact' failure."""
     contact_time: float = 12.0
-    """Tether touching obstacles continuously this long [s] is also a 'tether_contact' failure."""
+    """Tether touching obstacles continuously this long [s] is also a 'tether_contact' failure
+    (``sim.flight: stop`` only)."""
+    bend_error: float = 0.15
+    """Continuous flight: a failure is attributed to ``tether_contact`` when, at that moment,
+    a link is snagged or the cable bent over an edge puts the tether-angle estimate more
+    than this [m] off the true position (about the UAV radius)."""
 
 
 @dataclass(frozen=True)
@@ -447,6 +483,16 @@ def validate(cfg: StairConfig) -> StairConfig:
         _check(getattr(s, k) > 0, f"sim.{k}", "must be > 0", getattr(s, k))
     _check(s.start_hold >= 0, "sim.start_hold", "must be >= 0", s.start_hold)
     _check(s.solver_iterations >= 1, "sim.solver_iterations", "must be >= 1", s.solver_iterations)
+    _check(s.flight in ("stop", "continuous"), "sim.flight", "must be 'stop' or 'continuous'", s.flight)
+    _check(s.move_time > 0, "sim.move_time", "must be > 0", s.move_time)
+    _check(s.reference_tau > 0, "sim.reference_tau", "must be > 0", s.reference_tau)
+    _check(0 < s.acceptance_radius <= g.resolution, "sim.acceptance_radius",
+           f"must be > 0 and at most one cell (grid.resolution={g.resolution})", s.acceptance_radius)
+    if s.flight == "continuous":
+        for k in ("turn_gain", "accel_gain"):
+            _check(getattr(cfg.disturbances, k) == 0, f"disturbances.{k}",
+                   "must be 0 with sim.flight: continuous (no disturbance is computed from a lattice feature)",
+                   getattr(cfg.disturbances, k))
     u = cfg.uav
     _check(u.mass > 0, "uav.mass", "must be > 0", u.mass)
     _check(all(v > 0 for v in u.inertia), "uav.inertia", "must be positive", u.inertia)
@@ -475,7 +521,7 @@ def validate(cfg: StairConfig) -> StairConfig:
     for f in dataclasses.fields(d):
         v = getattr(d, f.name)
         _check(v >= 0, f"disturbances.{f.name}", "must be >= 0", v)
-    for k in ("wall_scale", "gap_scale", "turbulence_tau", "transient_tau", "loc_tau"):
+    for k in ("wall_scale", "gap_scale", "turbulence_tau", "transient_tau", "loc_tau", "snag_hold", "snag_slip"):
         _check(getattr(d, k) > 0, f"disturbances.{k}", "must be > 0", getattr(d, k))
     fl = cfg.failure
     for f in dataclasses.fields(fl):
@@ -514,6 +560,17 @@ def from_dict(data: dict[str, Any]) -> StairConfig:
     return validate(_build(StairConfig, data, ""))
 
 
+def yaml_problem(e: yaml.YAMLError) -> str:
+    """One line on what is wrong in a YAML text, with line and column when yaml knows them."""
+    if isinstance(e, yaml.reader.ReaderError):  # a character YAML does not allow (binary data)
+        return f"{e.reason} at character {e.position}"
+    mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
+    what = getattr(e, "problem", None) or getattr(e, "context", None)
+    if what is None:
+        what = str(e).splitlines()[0] if str(e) else type(e).__name__
+    return f"line {mark.line + 1}, column {mark.column + 1}: {what}" if mark is not None else what
+
+
 def read_yaml(path: str | Path, what: str = "config file") -> dict[str, Any]:
     """The top-level mapping of the YAML file ``path`` (``{}`` for an empty file).
 
@@ -525,7 +582,7 @@ def read_yaml(path: str | Path, what: str = "config file") -> dict[str, Any]:
     """
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"{what} {path} does not exist")
+        raise ConfigError(f"{what} {path} does not exist" if not path.exists() else f"{what} {path} is not a file")
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:
@@ -535,10 +592,7 @@ def read_yaml(path: str | Path, what: str = "config file") -> dict[str, Any]:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{what} {path} is not valid YAML{where}: {problem}") from None
+        raise ConfigError(f"{what} {path} is not valid YAML: {yaml_problem(exc)}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -546,8 +600,17 @@ def read_yaml(path: str | Path, what: str = "config file") -> dict[str, Any]:
     return data
 
 
-def load_config(path: str | Path | None = None, **overrides: Any) -> StairConfig:
-    """Load ``path`` (default ``configs/staircase.yaml``) and apply dotted-key overrides.
+def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def load_config(path: str | Path | None = None, overlay: str | Path | None = None, **overrides: Any) -> StairConfig:
+    """Load ``path`` (default ``configs/staircase.yaml``), merge the YAML file ``overlay``
+    over it (e.g. ``configs/physics_continuous.yaml``: settings of another simulator on the
+    same scene), and apply dotted-key overrides.
 
     Raises
     ------
@@ -558,10 +621,13 @@ def load_config(path: str | Path | None = None, **overrides: Any) -> StairConfig
         raise ConfigError(f"config must be a StairConfig or a YAML path, got {type(path).__name__} {path!r}")
     path = Path(path) if path is not None else DEFAULT_CONFIG_PATH
     data = read_yaml(path)
+    if overlay is not None:
+        data = _deep_merge(data, read_yaml(overlay, "overlay file"))
     try:
         cfg = from_dict(data)
     except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
+        where = f"{path} + {overlay}" if overlay is not None else f"{path}"
+        raise ConfigError(f"{where}: {exc}") from None
     return cfg.replace(**overrides) if overrides else cfg
 
 

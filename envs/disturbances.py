@@ -124,7 +124,7 @@ class Disturbances:
         return mag
 
     def step(self, dt: float, clearance: float, gap_width: float, visibility: float, n_contacts: int,
-             tether_length: float, to_anchor: np.ndarray) -> DisturbanceSample:
+             tether_length: float, to_anchor: np.ndarray, tether_error: np.ndarray | None = None) -> DisturbanceSample:
         """Advance all processes by ``dt`` and return the current disturbance.
 
         Parameters
@@ -141,6 +141,12 @@ class Disturbances:
             Paid-out tether [m] (0 without tether).
         to_anchor : (3,) array
             Unit vector from the UAV to the anchor (direction of the spool tension).
+        tether_error : (3,) array or None
+            Continuous flight: error [m] of the tether-angle estimate of the simulated cable
+            (:meth:`envs.tether.Tether.angle_estimate` minus the true position). The fused
+            estimate leans on the tether as far as the camera is occluded, so its bias is
+            ``(1 - visibility) tether_error``. None (``sim.flight: stop``): the drawn
+            per-contact bias ``tether_bias``.
         """
         c = self.cfg
         sigma = self.mg * (
@@ -155,7 +161,9 @@ class Disturbances:
         sig_loc = (c.loc_noise_base + c.loc_noise_vis * (1.0 - min(max(float(visibility), 0.0), 1.0))
                    + c.loc_noise_range * tether_length)
         self.loc = self._ou(self.loc, sig_loc, c.loc_tau, dt)
-        if n_contacts != self._bias_contacts:
+        if tether_error is not None:
+            self.bias = (1.0 - min(max(float(visibility), 0.0), 1.0)) * np.asarray(tether_error, float)
+        elif n_contacts != self._bias_contacts:
             d = self.rng.normal(size=3) * np.array([1.0, 1.0, 0.3]) / np.sqrt(2.09)
             self.bias = c.tether_bias * n_contacts * d
             self._bias_contacts = n_contacts
@@ -170,6 +178,18 @@ class Disturbances:
         new = [link for link in touching if link not in snagged and self.rng.random() < p_snag]
         freed = [link for link in snagged if self.rng.random() < p_free]
         return new, freed
+
+    def snag_starts(self, touching: list[int], snagged, dt: float) -> list[tuple[int, float]]:
+        """Continuous flight: touching links that catch this step (hazard ``snag_rate`` per
+        link), each with its holding force [N] (exponential, mean ``snag_hold``). Whether
+        a snag then matters is physics: the pinned cable pulls the UAV through the chain
+        until the pull drags the link ``snag_slip`` off its pin."""
+        p_snag = 1.0 - np.exp(-self.cfg.snag_rate * dt)
+        out = []
+        for link in touching:
+            if link not in snagged and self.rng.random() < p_snag:
+                out.append((link, self.cfg.snag_hold * self.rng.exponential()))
+        return out
 
     def _ou(self, x: np.ndarray, sigma: float, tau: float, dt: float) -> np.ndarray:
         a = np.exp(-dt / tau)

@@ -18,6 +18,12 @@ reason                 condition
 
 Collisions are checked first (they end a flight at once); a flight is never failed by
 sampling a risk formula.
+
+With ``sim.flight: continuous`` the two ``tether_contact`` timers are off
+(``timers=False``): a snag or a long contact fails a flight only through what it does to
+the UAV (collision, tilt / tracking error, stuck), and the simulator then relabels such a
+failure ``tether_contact`` when, at that moment, the cable is snagged or bent over an edge
+(:meth:`envs.sim.StairSim._tether_bound`).
 """
 
 from __future__ import annotations
@@ -32,9 +38,10 @@ FAILURE_REASONS: tuple[str, ...] = ("collision_wall", "collision_railing", "osci
 class FailureDetector:
     """Timers over one trial; ``update`` returns a reason or None."""
 
-    def __init__(self, cfg: FailureConfig, move_timeout: float):
+    def __init__(self, cfg: FailureConfig, move_timeout: float, timers: bool = True):
         self.cfg = cfg
         self.move_timeout = move_timeout
+        self.timers = timers  # the snag / contact timers of ``sim.flight: stop``
         self.reset()
 
     def reset(self) -> None:
@@ -56,7 +63,7 @@ class FailureDetector:
             return "collision_wall"
         self.snag_time = self.snag_time + dt if snagged else 0.0
         self.contact_time = self.contact_time + dt if tether_touching else 0.0
-        if self.snag_time >= c.lost_localisation_time or self.contact_time >= c.contact_time:
+        if self.timers and (self.snag_time >= c.lost_localisation_time or self.contact_time >= c.contact_time):
             return "tether_contact"
         bad = tilt > c.max_tilt or tracking_error > c.max_tracking_error
         self.bad_time = self.bad_time + dt if bad else 0.0

@@ -7,9 +7,21 @@ on its seed. Contacts and ray casts are read once per control step (not per phys
 step): at 48 Hz and < 1 m/s the UAV moves < 2 cm between checks, and the contact
 manifold persists across steps, so no collision is missed.
 
-A move (``fly_to``) follows a minimum-jerk reference from the current state's centre to
-the next at ``cruise_speed`` peak speed, then holds the target until the state is
-finished (within ``reach_tolerance`` and slower than ``settle_speed``) or a failure.
+Two ways to fly a move (``sim.flight``):
+
+``continuous``
+    One trajectory through the cell centres (:class:`envs.flight.LegReference`): every
+    move takes ``move_time``, a state is reached when the estimated position passes within
+    ``acceptance_radius`` of its centre, and the velocity carries over into the next move;
+    only the last state (``fly_to(..., final=True)``) is held until settled (true position
+    within ``reach_tolerance``, slower than ``settle_speed``). Snags pin a link with a
+    limited holding force and let go when the cable slides off; the localisation sees the
+    tether-angle estimate of the simulated cable. Failures: collision, tilt / tracking
+    error, stuck; ``tether_contact`` is an attribution (:meth:`StairSim._attribute`).
+``stop`` (the simulator up to issue 17)
+    A minimum-jerk hop from the current state's centre to the next at ``cruise_speed``
+    peak speed, then a hold until the state is finished (within ``reach_tolerance`` and
+    slower than ``settle_speed``) or a failure.
 """
 
 from __future__ import annotations
@@ -24,6 +36,7 @@ from .config import StairConfig
 from .controller import CascadedPID
 from .disturbances import Disturbances
 from .failure import FailureDetector
+from .flight import LegReference
 from .scene import GROUP_CLUTTER, GROUP_ENV, KIND_RAILING, Scene, build_bodies
 from .tether import Tether
 from .uav import Quadrotor, UAVState
@@ -116,7 +129,11 @@ class StairSim:
         )
         self.ctrl = CascadedPID(cfg.controller, cfg.uav, self.dt_ctrl)
         self.dist = Disturbances(cfg.disturbances, cfg.uav.mass, cfg.uav.radius, cfg.grid.resolution, rng)
-        self.detector = FailureDetector(cfg.failure, cfg.sim.move_timeout)
+        self.continuous = cfg.sim.flight == "continuous"
+        timeout = cfg.sim.move_timeout + (cfg.sim.move_time if self.continuous else 0.0)
+        self.detector = FailureDetector(cfg.failure, timeout, timers=not self.continuous)
+        self.ref = LegReference(cfg.sim.move_time, cfg.sim.reference_tau, start)
+        self.tether_error = np.zeros(3)
         self.time = 0.0
         self.contact_time = 0.0
         self.link_seconds = 0.0
@@ -140,8 +157,13 @@ class StairSim:
         return self._hold(start, start, cfg.sim.start_hold, require_finish=False)
 
     # -- moves ----------------------------------------------------------------------------------
-    def fly_to(self, cell) -> MoveResult:
-        """Fly from the current target state to ``cell`` (any cell, viable or not)."""
+    def fly_to(self, cell, final: bool = True) -> MoveResult:
+        """Fly from the current target state to ``cell`` (any cell, viable or not).
+
+        ``final``: the path ends at ``cell``, so it is held until settled (continuous
+        flight; a ``stop`` flight settles at every state)."""
+        if self.continuous:
+            return self._fly_continuous(cell, final)
         goal = self.scene.cell_centre(cell)
         start = self.target.copy()
         move = goal - start
@@ -155,6 +177,31 @@ class StairSim:
         reason = self._follow(start, goal, duration)
         if reason is None:
             reason = self._hold(start, goal, self.cfg.sim.move_timeout, require_finish=True)
+        return MoveResult(reason, self.time - t0, self.contact_time - c0, self.link_seconds - l0)
+
+    def _fly_continuous(self, cell, final: bool) -> MoveResult:
+        goal = self.scene.cell_centre(cell)
+        self.ref.start_leg(self.target, goal)
+        self.prev_move = goal - self.target
+        self.target = goal
+        self.detector.start_move()
+        t0, c0, l0 = self.time, self.contact_time, self.link_seconds
+        sc = self.cfg.sim
+        r2 = sc.acceptance_radius**2
+        while True:
+            ref_pos, ref_vel, ref_acc = self.ref.step(self.dt_ctrl)
+            reason = self._control_step(ref_pos, ref_vel, ref_acc)
+            if reason is not None:
+                break
+            if final:
+                st = self.state
+                if (self.ref.parked and np.linalg.norm(st.pos - goal) < sc.reach_tolerance
+                        and np.linalg.norm(st.vel) < sc.settle_speed):
+                    break
+            else:
+                d = self.est_pos - goal
+                if float(d @ d) < r2:
+                    break
         return MoveResult(reason, self.time - t0, self.contact_time - c0, self.link_seconds - l0)
 
     def _follow(self, a: np.ndarray, b: np.ndarray, duration: float) -> str | None:
@@ -222,11 +269,18 @@ class StairSim:
                     uav_kinds.add("railing" if other in self.railing_ids else "wall")
         if teth is not None:
             touching = teth.contacts(contacts, self.env_ids)
-            new, freed = self.dist.snag_draws(touching, list(teth.snags), self.dt_ctrl)
-            for link in freed:
-                teth.release(link)
-            for link in new:
-                teth.snag(link)
+            if self.continuous:
+                for link in teth.slipped(self.cfg.disturbances.snag_slip):
+                    teth.release(link)
+                for link, hold in self.dist.snag_starts(touching, teth.snags, self.dt_ctrl):
+                    teth.snag(link, max_force=hold)
+                self.tether_error = teth.angle_estimate() - st.pos
+            else:
+                new, freed = self.dist.snag_draws(touching, list(teth.snags), self.dt_ctrl)
+                for link in freed:
+                    teth.release(link)
+                for link in new:
+                    teth.snag(link)
         self.n_contacts = len(touching)
         if touching:
             self.contact_time += self.dt_ctrl
@@ -234,7 +288,8 @@ class StairSim:
         to_anchor = self.scene.anchor - st.pos
         to_anchor /= max(math.sqrt(float(to_anchor @ to_anchor)), 1e-9)
         tl = teth.length if teth is not None else 0.0
-        dist = self.dist.step(self.dt_ctrl, clearance, gap, vis, self.n_contacts, tl, to_anchor)
+        dist = self.dist.step(self.dt_ctrl, clearance, gap, vis, self.n_contacts, tl, to_anchor,
+                              tether_error=self.tether_error if self.continuous and teth is not None else None)
         self.est_pos = st.pos + dist.loc_error
         self.est_vel = st.vel + dist.vel_error
         out = self.ctrl.compute(self.est_pos, self.est_vel, st.rot, st.omega_body, ref_pos, ref_vel, ref_acc)
@@ -249,4 +304,17 @@ class StairSim:
         dr = st.pos - ref_pos
         track = math.sqrt(float(dr @ dr))
         snagged = bool(teth is not None and teth.snags)
-        return self.detector.update(self.dt_ctrl, uav_kinds, st.tilt, track, snagged, bool(touching))
+        reason = self.detector.update(self.dt_ctrl, uav_kinds, st.tilt, track, snagged, bool(touching))
+        if reason is not None and self.continuous and self._tether_bound(snagged, bool(touching)):
+            reason = "tether_contact"
+        return reason
+
+    def _tether_bound(self, snagged: bool, touching: bool) -> bool:
+        """Attribution of a failure to the tether (continuous flight): at the moment of
+        failure a link is snagged, or the cable touches the scene and is bent over it so
+        that the tether-angle estimate is more than ``failure.bend_error`` off the true
+        position. Decided from the physical state; it changes the label, not the outcome."""
+        if snagged:
+            return True
+        e = self.tether_error
+        return touching and float(e @ e) > self.cfg.failure.bend_error**2

@@ -79,6 +79,7 @@ class Tether:
         self.links: list[int] = []  # from the anchor (index 0) to the UAV
         self.joints: list[int] = []  # joints[i] joins links[i] (far end) and links[i+1] (near end)
         self.snags: dict[int, int] = {}  # link body -> pin constraint
+        self.pins: dict[int, np.ndarray] = {}  # link body -> where it caught [m]
         uav_pos = np.asarray(uav_pos, float)
         dist = float(np.linalg.norm(uav_pos - self.anchor))
         # Lay the chain straight and exactly as long as the anchor-UAV distance (the spool
@@ -190,7 +191,7 @@ class Tether:
         p.removeConstraint(self.joints.pop(0), physicsClientId=self.client)
         p.removeConstraint(self.anchor_joint, physicsClientId=self.client)
         if first in self.snags:
-            p.removeConstraint(self.snags.pop(first), physicsClientId=self.client)
+            self.release(first)
         p.removeBody(first, physicsClientId=self.client)
         nxt = self.links[0]
         near_end = self._end(nxt, -1.0)
@@ -215,19 +216,50 @@ class Tether:
                 touching.append(b)
         return sorted(set(touching), key=self.links.index)
 
-    def snag(self, link: int) -> None:
-        """Pin ``link`` where it is (caught on a railing edge or a wall fixture)."""
+    def snag(self, link: int, max_force: float | None = None) -> None:
+        """Pin ``link`` where it is (caught on a railing edge or a wall fixture), holding
+        with at most ``max_force`` [N] (None: rigidly)."""
         if link in self.snags or link not in self.links:
             return
         pos, _ = p.getBasePositionAndOrientation(link, physicsClientId=self.client)
-        self.snags[link] = p.createConstraint(
+        cid = p.createConstraint(
             link, -1, -1, -1, p.JOINT_POINT2POINT, [0, 0, 0], [0, 0, 0], list(pos), physicsClientId=self.client
         )
+        if max_force is not None:
+            p.changeConstraint(cid, maxForce=float(max_force), physicsClientId=self.client)
+        self.snags[link] = cid
+        self.pins[link] = np.asarray(pos, float)
 
     def release(self, link: int) -> None:
         cid = self.snags.pop(link, None)
+        self.pins.pop(link, None)
         if cid is not None:
             p.removeConstraint(cid, physicsClientId=self.client)
+
+    def slipped(self, distance: float) -> list[int]:
+        """Snagged links dragged more than ``distance`` [m] from where they caught: the pull
+        beat the snag's holding force and the cable slid off the edge."""
+        out = []
+        for link, pin in self.pins.items():
+            pos, _ = p.getBasePositionAndOrientation(link, physicsClientId=self.client)
+            d = np.asarray(pos) - pin
+            if float(d @ d) > distance * distance:
+                out.append(link)
+        return out
+
+    def angle_estimate(self) -> np.ndarray:
+        """Where the tether-angle localisation puts the UAV [m], world: the anchor plus the
+        cable's exit direction (anchor -> far end of the first link) times the straight
+        distance the spool's rule implies, ``(paid-out - slack_extra) / slack``. It assumes
+        a straight cable: sag and a bend over an edge (the exit points at the edge, and the
+        paid-out length is longer than the straight distance) make it wrong, by what the
+        simulated cable's shape says."""
+        far = self._end(self.links[0], 1.0)
+        d = far - self.anchor
+        n = math.sqrt(float(d @ d))
+        u = d / n if n > 1e-9 else np.array([0.0, 0.0, -1.0])
+        straight = max(self.length - self.cfg.slack_extra, 0.0) / self.cfg.slack
+        return self.anchor + straight * u
 
     def uav_pull(self) -> np.ndarray:
         """Constraint force [N] of the UAV joint (the tether's pull, as the solver applied it)."""

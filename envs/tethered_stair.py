@@ -173,7 +173,7 @@ class TetheredStairEnv(gym.Env):
         a = self._check_action(action)
         move = self.moves[a]
         target = tuple(int(v) for v in np.add(self._cell, move))
-        res = self.sim.fly_to(target)
+        res = self.sim.fly_to(target, final=target == self._goal)
         self._prev_move = move.astype(float)
         self._cell = target
         if self._tracker is not None and self.grid.is_viable(target):

@@ -111,7 +111,7 @@ class TrialRunner:
         failed = 0 if reason is not None else None
         if reason is None:
             for i in range(1, len(p)):
-                res = self.sim.fly_to(p[i])
+                res = self.sim.fly_to(p[i], final=i == len(p) - 1)
                 if res.reason is not None:
                     reason, failed = res.reason, i
                     break
