@@ -13,14 +13,37 @@ the last move is ``code % (C+1)``): for n = 2 that is the paper's (cell, incomin
 ``B = 1`` is a plain cell graph (the non-directional baselines), reading row ``C`` of the
 move-cost table. The heap is an indexed binary heap with decrease-key;
 ties are broken by a counter, the order in which components were last improved.
+
+Time limit: nopython code cannot read a clock, so every ``CHECK_EVERY`` (4096) expansions
+the loop reads ``time.perf_counter()`` in a ``numba.objmode`` block (:func:`clock`, a few
+microseconds: the GIL and boxing) and stops once it passed ``deadline``. Without a limit
+(``deadline = inf``) the clock is never read; with one, the hot loop pays one integer test
+per expansion and the clock ~0.1 % of its time (no difference measurable on a 1.3 M
+expansion search). A timeout is seen within 4096 expansions: ~3 ms on an 8-connected 2D
+grid (~1.3 M expansions/s), ~15 ms 26-connected 3D (~0.3 M/s). Batches of a bounded
+number of expansions would need the heap to survive between calls; one clock read per
+batch-sized stride gives the same bound without that.
 """
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit
+import time
 
-__all__ = ["directional_dijkstra", "backtrack"]
+import numpy as np
+from numba import njit, objmode
+
+__all__ = ["directional_dijkstra", "backtrack", "clock", "CHECK_EVERY", "TIMED_OUT"]
+
+CHECK_EVERY = 4096  # expansions between two reads of the clock (a power of two)
+TIMED_OUT = -2  # ``found`` of a search stopped by its deadline
+
+
+@njit(cache=True)
+def clock():
+    """``time.perf_counter()`` from compiled code (an objmode block)."""
+    with objmode(now="float64"):
+        now = time.perf_counter()
+    return now
 
 
 @njit(cache=True, inline="always")
@@ -80,7 +103,7 @@ def _heap_pop(heap, pos, dist, tie, size, popped):
 
 
 @njit(cache=True)
-def directional_dijkstra(free, offsets, loc, act, B, start, goal):
+def directional_dijkstra(free, offsets, loc, act, B, start, goal, deadline):
     """Dijkstra from ``start``'s "no move" component until a component of ``goal`` is settled.
 
     Parameters
@@ -91,10 +114,11 @@ def directional_dijkstra(free, offsets, loc, act, B, start, goal):
     act : (C+1, C) float64, action cost of move j after previous move p (row C = none)
     B : int, components per cell (C+1 directional, 1 plain)
     start, goal : int, padded flat cells
+    deadline : float, ``time.perf_counter()`` value to stop at (``inf``: none)
 
     Returns
     -------
-    found : int, settled goal component or -1
+    found : int, settled goal component, -1 (unreachable) or ``TIMED_OUT`` (-2)
     cost : float, its cost (inf if not found)
     parent : (N*B,) int64, predecessor component (-1 = none)
     expansions, labels : int, settled / created components
@@ -117,7 +141,11 @@ def directional_dijkstra(free, offsets, loc, act, B, start, goal):
     labels = 1
     expansions = 0
     found = -1
+    check = deadline < np.inf
     while size > 0:
+        if check and (expansions & (CHECK_EVERY - 1)) == 0 and clock() > deadline:
+            found = TIMED_OUT
+            break
         c, size = _heap_pop(heap, pos, dist, tie, size, -1)
         done[c] = True
         expansions += 1

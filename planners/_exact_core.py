@@ -17,13 +17,15 @@ from): the shared memoising ``TautTether.step`` computes the new contacts, inter
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from numba import njit, objmode, types
 from numba.typed import Dict, List
 
 from risk.grid import _segment_free, _triangle_free
 
-from ._core import _heap_pop, _sift_up
+from ._core import CHECK_EVERY, _heap_pop, _sift_up, clock
 
 __all__ = ["exact_tether_dijkstra", "cost_to_go_bound", "ACTIVE"]
 
@@ -44,7 +46,7 @@ def _grow(a, n):
 
 @njit(cache=True)
 def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goal,
-                          tcost0, last0, prev0, ncont0, max_labels, h, mclass, fidx, jcost0):
+                          tcost0, last0, prev0, ncont0, max_labels, h, mclass, fidx, jcost0, deadline):
     """Label-setting A* (``h`` = consistent lower bound of the cost to go, 0 = Dijkstra); returns (status, goal label, parent, cell, cost, expansions, labels, sids).
 
     Entering cell v by move j after move p, with contacts sid, costs ``loc[v] + act[p, j] +
@@ -52,7 +54,8 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
     over free cells only (``fidx``: padded cell -> index among the free cells) and M motion
     classes; all zero without joint elements.
 
-    status 0 = goal reached, 1 = unreachable, 2 = more than ``max_labels`` labels.
+    status 0 = goal reached, 1 = unreachable, 2 = more than ``max_labels`` labels,
+    3 = past ``deadline`` (a ``time.perf_counter()`` value; ``inf``: none).
     """
     C = offsets.shape[0]
     B = C + 1
@@ -101,7 +104,10 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
     size = 1
     counter = 1
     expansions = 0
+    check = deadline < np.inf
     while size > 0:
+        if check and (expansions & (CHECK_EVERY - 1)) == 0 and clock() > deadline:
+            return 3, -1, l_parent[:nlab], l_cell[:nlab], np.inf, expansions, nlab, len(tcost)
         lab, size = _heap_pop(heap, l_pos, l_f, l_tie, size, -1)
         l_done[lab] = True
         expansions += 1
@@ -134,8 +140,12 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
                     nsid = trans[tk]
                 else:
                     with objmode(nsid="int64", isnew="boolean", row="float64[::1]", jrow="float64[::1]",
-                                 la="float64[::1]", pr="float64[::1]", nc="int64", indep="boolean"):
+                                 la="float64[::1]", pr="float64[::1]", nc="int64", indep="boolean",
+                                 now="float64"):
                         nsid, isnew, row, jrow, la, pr, nc, indep = _resolve(sid, u, v)
+                        now = time.perf_counter()
+                    if now > deadline:
+                        return 3, -1, l_parent[:nlab], l_cell[:nlab], np.inf, expansions, nlab, len(tcost)
                     if isnew:
                         tcost.append(row)
                         jcost.append(jrow)

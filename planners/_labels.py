@@ -27,16 +27,28 @@ from itertools import count
 
 import numpy as np
 
-from ._problem import Problem, _is_fast_action, _is_fast_locale, check_value, has_traverse_protocol
+from ._problem import Deadline, Problem, _is_fast_action, _is_fast_locale, check_value, has_traverse_protocol
 from .errors import LabelLimitError, NoPathError
 
 __all__ = ["label_search"]
 
 
 def label_search(prob: Problem, start, goal, *, mode: str, lookback: int = 2, max_labels: int = 2_000_000,
-                 planner: str = "", optimal: bool = True, note: str = ""):
-    """Run the label-setting search and return a :class:`~planners.plan.Plan`."""
+                 planner: str = "", optimal: bool = True, note: str = "", deadline: Deadline | None = None):
+    """Run the label-setting search and return a :class:`~planners.plan.Plan`.
+
+    Raises
+    ------
+    ValueError
+        Bad start/goal or element value.
+    planners.NoPathError, planners.LabelLimitError
+        Unreachable goal; more than ``max_labels`` labels.
+    planners.PlanningTimeout
+        ``deadline`` passed (checked before every expansion).
+    """
     t0 = time.perf_counter()
+    deadline = Deadline(None) if deadline is None else deadline
+    who = planner or "label search"
     start, goal = prob.endpoints(start, goal)
     C = prob.C
     fast_loc = [e for e in prob.locale if _is_fast_locale(e)]
@@ -80,6 +92,7 @@ def label_search(prob: Problem, start, goal, *, mode: str, lookback: int = 2, ma
     expansions = 0
     found = -1
     while heap:
+        deadline.check(who, expansions)
         cost, _, lab = heapq.heappop(heap)
         u = l_cell[lab]
         key = merge_key(u, l_moves[lab], l_trav[lab], lab)
@@ -126,7 +139,7 @@ def label_search(prob: Problem, start, goal, *, mode: str, lookback: int = 2, ma
             l_cost.append(nc)
             if len(l_cell) > max_labels:
                 raise LabelLimitError(
-                    f"{planner or 'label search'} created more than max_labels={max_labels} labels "
+                    f"{who} created more than max_labels={max_labels} labels "
                     f"({expansions} expanded); raise max_labels or use a smaller/looser instance"
                 )
             heapq.heappush(heap, (nc, next(counter), len(l_cell) - 1))

@@ -1,14 +1,17 @@
 """Input checking and the shared set-up of every planner (private).
 
-A :class:`Problem` holds the grid, the moves, the elements sorted by category and the
-padded flat layout the compiled searches use: the grid is embedded in a 3D array with one
-occupied layer on every side (a 2D grid gets a unit z axis), so a neighbour's flat index
-is ``index + offset[move]`` with no bounds test.
+The checks every public planner shares live here, once: :func:`check_cell` (start, goal),
+:func:`check_time_limit` and the :class:`Deadline` it turns into. A :class:`Problem`
+holds the grid, the moves, the elements sorted by category and the padded flat layout
+the compiled searches use: the grid is embedded in a 3D array with one occupied layer on
+every side (a 2D grid gets a unit z axis), so a neighbour's flat index is
+``index + offset[move]`` with no bounds test.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from collections.abc import Sequence
 
@@ -16,9 +19,10 @@ import numpy as np
 
 from risk import OccupancyGrid, as_grid, check_element, neighbour_moves, path_risk, risk_table
 
+from .errors import PlanningTimeout
 from .plan import Plan
 
-__all__ = ["Problem", "check_value", "DEFAULT_CONNECTIVITY"]
+__all__ = ["Problem", "Deadline", "check_cell", "check_time_limit", "check_value", "DEFAULT_CONNECTIVITY"]
 
 DEFAULT_CONNECTIVITY = {2: 8, 3: 26}
 
@@ -36,6 +40,94 @@ def check_value(value, element, history) -> float:
             f"(state index {len(h) - 1} of the history); risk values must lie in [0, 1)"
         )
     return v
+
+
+def check_cell(grid: OccupancyGrid, cell, name: str) -> tuple[int, ...]:
+    """Return ``cell`` as a tuple of Python ints, or raise ValueError naming ``name`` and the value.
+
+    The one cell check of every planner entry point (``start``, ``goal``).
+
+    Parameters
+    ----------
+    grid : risk.OccupancyGrid
+    cell : tuple, list or 1-D array of ``grid.ndim`` coordinates
+        Each a Python ``int`` or numpy integer; ``bool`` / ``numpy.bool_`` (an int subclass
+        that would silently mean 0 or 1), floats (even integral ones, and NaN / inf), strings
+        and other objects are refused, before any numpy conversion (which would raise
+        TypeError on a str or overflow on a huge int).
+    name : str
+        The argument's name for the message, e.g. ``"start"``.
+
+    Returns
+    -------
+    tuple of int
+
+    Raises
+    ------
+    ValueError
+        Not a sequence of ``grid.ndim`` integers, outside the grid, or an occupied cell.
+    """
+    if isinstance(cell, (str, bytes)) or not isinstance(cell, (Sequence, np.ndarray)) or np.ndim(cell) != 1:
+        raise ValueError(f"{name} must be a sequence of {grid.ndim} integer cell indices, got {cell!r}")
+    coords = list(cell)
+    if len(coords) != grid.ndim:
+        raise ValueError(f"{name} {cell!r} must have {grid.ndim} coordinates, got {len(coords)}")
+    for i, v in enumerate(coords):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+            raise ValueError(
+                f"{name} {cell!r}: coordinate {i} is {v!r} of type {type(v).__name__}; cell indices must be "
+                f"integers (int or numpy integer; not bool, float or str)"
+            )
+    c = tuple(int(v) for v in coords)
+    if not all(0 <= v < n for v, n in zip(c, grid.shape)):
+        raise ValueError(f"{name} {c} is outside the grid of shape {grid.shape}")
+    if grid.occupied[c]:
+        raise ValueError(f"{name} {c} is an occupied (unviable) cell")
+    return c
+
+
+def check_time_limit(time_limit) -> float | None:
+    """Return ``time_limit`` as a float (``None`` = no limit), or raise ValueError naming it.
+
+    Raises
+    ------
+    ValueError
+        Not None and not a real number > 0 (bool, NaN, 0, negative, str ...). ``math.inf``
+        is accepted and means no limit.
+    """
+    if time_limit is None:
+        return None
+    if isinstance(time_limit, (bool, np.bool_)) or not isinstance(time_limit, numbers.Real) or not time_limit > 0:
+        raise ValueError(f"time_limit must be None or a number of seconds > 0, got {time_limit!r}")
+    return float(time_limit)
+
+
+class Deadline:
+    """The wall-clock budget of one ``plan()`` call, started when it is made.
+
+    Python search loops call :meth:`check` once per expansion; the compiled loops take
+    :attr:`at` (a ``time.perf_counter()`` value, ``inf`` without a limit) and report back
+    when they passed it, upon which the caller raises :meth:`error`.
+
+    Parameters
+    ----------
+    time_limit : float or None
+        Already checked by :func:`check_time_limit`.
+    """
+
+    def __init__(self, time_limit: float | None):
+        self.time_limit = time_limit
+        self.t0 = time.perf_counter()
+        self.at = math.inf if time_limit is None else self.t0 + time_limit
+
+    def error(self, planner: str, expansions: int = 0) -> PlanningTimeout:
+        """The :class:`planners.PlanningTimeout` to raise for ``planner``."""
+        return PlanningTimeout(planner, self.time_limit, time.perf_counter() - self.t0, expansions)
+
+    def check(self, planner: str, expansions: int = 0) -> None:
+        """Raise :class:`planners.PlanningTimeout` once the limit has passed."""
+        if time.perf_counter() > self.at:
+            raise self.error(planner, expansions)
 
 
 def _is_fast_locale(e) -> bool:
@@ -120,7 +212,8 @@ class Problem:
 
     # -- inputs ------------------------------------------------------------------------
     def endpoints(self, start, goal) -> tuple[tuple[int, ...], tuple[int, ...]]:
-        return self.grid.check_cell(start, "start"), self.grid.check_cell(goal, "goal")
+        """``start`` and ``goal`` through :func:`check_cell` (ValueError naming the bad one)."""
+        return check_cell(self.grid, start, "start"), check_cell(self.grid, goal, "goal")
 
     @property
     def fast_locale(self) -> list:

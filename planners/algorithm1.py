@@ -15,7 +15,7 @@ import numpy as np
 
 from risk import path_risk, risk_table
 
-from ._problem import Problem
+from ._problem import Deadline, Problem, check_time_limit
 from .errors import NoPathError
 from .plan import Plan
 
@@ -40,14 +40,31 @@ class Algorithm1Planner:
         Literal Alg. 1 visits every component (line 4, R != D). With True the loop stops
         once a goal component is picked, the minimum by line 5's order (used by the
         benchmark: it can only make Alg. 1 faster).
+    time_limit : float, optional
+        Wall-clock limit [s] of each :meth:`plan` call (None: no limit), checked before
+        every expansion; beyond it :class:`planners.PlanningTimeout`.
+
+    Raises
+    ------
+    ValueError
+        On bad inputs (incl. ``time_limit``) as :class:`RiskAwarePlanner`.
     """
 
-    def __init__(self, grid, elements: Sequence, connectivity: int | None = None, stop_at_goal: bool = False):
+    def __init__(self, grid, elements: Sequence, connectivity: int | None = None, stop_at_goal: bool = False,
+                 time_limit: float | None = None):
+        self.time_limit = check_time_limit(time_limit)
         self.problem = Problem(grid, elements, connectivity)
         self.stop_at_goal = bool(stop_at_goal)
 
     def plan(self, start, goal) -> Plan:
-        """Alg. 1 from ``start``; returns the path to ``goal`` (raises like RiskAwarePlanner)."""
+        """Alg. 1 from ``start``; returns the path to ``goal``.
+
+        Raises
+        ------
+        ValueError, planners.NoPathError, planners.PlanningTimeout
+            As :meth:`RiskAwarePlanner.plan`.
+        """
+        deadline = Deadline(self.time_limit)
         t0 = time.perf_counter()
         prob = self.problem
         start, goal = prob.endpoints(start, goal)
@@ -64,6 +81,7 @@ class Algorithm1Planner:
             heapq.heappush(heap, (0.0, next(counter), (start, j)))
         expansions = 0
         while heap:  # line 4
+            deadline.check("Algorithm1Planner", expansions)
             ru, _, d_u = heapq.heappop(heap)  # line 5
             if d_u in visited or ru > r[d_u]:
                 continue

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ._problem import Problem, _is_fast_locale, check_value
+from ._problem import Deadline, Problem, _is_fast_locale, check_time_limit, check_value
 from .plan import Plan
 from .risk_aware import _fast_plan
 
@@ -29,20 +29,26 @@ class AdditivePlanner:
     grid : risk.OccupancyGrid or bool array
     elements : sequence of risk elements (at least one locale element)
     connectivity : int, optional
+    time_limit : float, optional
+        Wall-clock limit [s] of each :meth:`plan` call (None: no limit), as in
+        :class:`RiskAwarePlanner`.
 
     Raises
     ------
     ValueError
-        Without a locale element, or on bad inputs as :class:`RiskAwarePlanner`.
+        Without a locale element, or on bad inputs (incl. ``time_limit``) as
+        :class:`RiskAwarePlanner`.
     """
 
-    def __init__(self, grid, elements: Sequence, connectivity: int | None = None):
+    def __init__(self, grid, elements: Sequence, connectivity: int | None = None, time_limit: float | None = None):
+        self.time_limit = check_time_limit(time_limit)
         self.problem = Problem(grid, elements, connectivity)
         if not self.problem.locale:
             raise ValueError("AdditivePlanner needs at least one locale element")
         self._loc = None
 
-    def _cell_cost(self) -> np.ndarray:
+    def _cell_cost(self, deadline: Deadline | None = None) -> np.ndarray:
+        deadline = Deadline(None) if deadline is None else deadline
         prob = self.problem
         free = prob.grid.viable
         total = np.zeros(prob.grid.shape)
@@ -53,6 +59,7 @@ class AdditivePlanner:
             else:  # a locale element reads only s_i: tabulate it by calling it on each cell
                 r = np.zeros(prob.grid.shape)
                 for c in np.argwhere(free):
+                    deadline.check("AdditivePlanner")
                     h = c[None, :].astype(np.int64)
                     r[tuple(c)] = check_value(e(h), e, h)
             rf = r[free]
@@ -65,32 +72,56 @@ class AdditivePlanner:
 
         Raises
         ------
-        ValueError, planners.NoPathError
+        ValueError, planners.NoPathError, planners.PlanningTimeout
             As :meth:`RiskAwarePlanner.plan`.
         """
+        deadline = Deadline(self.time_limit)
         prob = self.problem
+        start, goal = prob.endpoints(start, goal)  # before the (one-off) cost table
         if self._loc is None:
-            self._loc = self._cell_cost()
+            self._loc = self._cell_cost(deadline)
         act = np.zeros((prob.C + 1, prob.C))
         return _fast_plan(prob, start, goal, 1, name="AdditivePlanner", optimal=False,
                           note="minimises the normalised additive locale risk (Sec. IV.C), not Eq. 3",
-                          loc=self._loc, act=act, start_cost=0.0)
+                          loc=self._loc, act=act, start_cost=0.0, deadline=deadline)
 
 
 class ShortestPathPlanner:
     """Shortest path [m] (Dijkstra over cells, edge = move length x resolution).
 
-    ``elements`` (optional) are only used to evaluate the returned path under Eq. 3.
+    Parameters
+    ----------
+    grid : risk.OccupancyGrid or bool array
+    elements : sequence of risk elements, optional
+        Only used to evaluate the returned path under Eq. 3.
+    connectivity : int, optional
+    time_limit : float, optional
+        Wall-clock limit [s] of each :meth:`plan` call (None: no limit), as in
+        :class:`RiskAwarePlanner`.
+
+    Raises
+    ------
+    ValueError
+        On bad inputs (incl. ``time_limit``) as :class:`RiskAwarePlanner`.
     """
 
-    def __init__(self, grid, elements: Sequence = (), connectivity: int | None = None):
+    def __init__(self, grid, elements: Sequence = (), connectivity: int | None = None,
+                 time_limit: float | None = None):
+        self.time_limit = check_time_limit(time_limit)
         self.problem = Problem(grid, elements, connectivity, allow_empty=True)
 
     def plan(self, start, goal) -> Plan:
-        """Shortest path from ``start`` to ``goal``; raises like :meth:`RiskAwarePlanner.plan`."""
+        """Shortest path from ``start`` to ``goal``.
+
+        Raises
+        ------
+        ValueError, planners.NoPathError, planners.PlanningTimeout
+            As :meth:`RiskAwarePlanner.plan`.
+        """
+        deadline = Deadline(self.time_limit)
         prob = self.problem
         act = np.zeros((prob.C + 1, prob.C))
         act[prob.C] = np.linalg.norm(prob.moves, axis=1) * prob.grid.resolution
         return _fast_plan(prob, start, goal, 1, name="ShortestPathPlanner", optimal=False,
                           note="minimises path length, not Eq. 3",
-                          loc=np.zeros(prob.n_pad), act=act, start_cost=0.0)
+                          loc=np.zeros(prob.n_pad), act=act, start_cost=0.0, deadline=deadline)

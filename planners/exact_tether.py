@@ -39,7 +39,7 @@ from risk import (
 
 from ._exact_core import ACTIVE, cost_to_go_bound, exact_tether_dijkstra
 from ._labels import label_search
-from ._problem import Problem
+from ._problem import Deadline, Problem, check_time_limit
 from .errors import LabelLimitError, NoPathError
 from .plan import Plan
 
@@ -60,6 +60,14 @@ class ExactTetherPlanner:
     connectivity : int, optional
     max_labels : int, default 2_000_000
         Cap on the number of labels; beyond it :class:`planners.LabelLimitError`.
+    time_limit : float, optional
+        Wall-clock limit [s] of each :meth:`plan` call (None: no limit); beyond it
+        :class:`planners.PlanningTimeout`, as in :class:`planners.RiskAwarePlanner`.
+
+    Raises
+    ------
+    ValueError
+        On a bad connectivity, ``max_labels``, ``time_limit`` or element.
 
     Notes
     -----
@@ -68,16 +76,26 @@ class ExactTetherPlanner:
     with equal contacts share the first-seen fixed length, equal up to ~1e-15 cells).
     """
 
-    def __init__(self, grid, elements: Sequence, connectivity: int | None = None, max_labels: int = 2_000_000):
+    def __init__(self, grid, elements: Sequence, connectivity: int | None = None, max_labels: int = 2_000_000,
+                 time_limit: float | None = None):
         if int(max_labels) < 1:
             raise ValueError(f"max_labels must be >= 1, got {max_labels!r}")
+        self.time_limit = check_time_limit(time_limit)
         self.problem = Problem(grid, elements, connectivity)
         self.max_labels = int(max_labels)
 
     def plan(self, start, goal) -> Plan:
-        """Exact minimum-risk path; raises like :meth:`RiskAwarePlanner.plan` and
-        :class:`planners.LabelLimitError` above ``max_labels``."""
-        return exact_search(self.problem, start, goal, max_labels=self.max_labels)
+        """Exact minimum-risk path from ``start`` to ``goal`` (integer cells).
+
+        Raises
+        ------
+        ValueError, planners.NoPathError, planners.PlanningTimeout
+            As :meth:`RiskAwarePlanner.plan`.
+        planners.LabelLimitError
+            More than ``max_labels`` labels.
+        """
+        return exact_search(self.problem, start, goal, max_labels=self.max_labels,
+                            deadline=Deadline(self.time_limit))
 
 
 def _fast_tether(prob: Problem):
@@ -95,17 +113,20 @@ def _fast_tether(prob: Problem):
     return prob.traverse[0].ctx.tether
 
 
-def exact_search(prob: Problem, start, goal, *, max_labels: int) -> Plan:
-    """Exact label-setting search; see :class:`ExactTetherPlanner`."""
+def exact_search(prob: Problem, start, goal, *, max_labels: int, deadline: Deadline | None = None) -> Plan:
+    """Exact label-setting search; see :class:`ExactTetherPlanner` (``deadline``: its time limit)."""
+    name = "ExactTetherPlanner"
+    deadline = Deadline(None) if deadline is None else deadline
     if not prob.traverse and prob.all_fast:  # nothing to key on: the directional search is exact
         from .risk_aware import _fast_plan
 
-        return _fast_plan(prob, start, goal, prob.C + 1, name="ExactTetherPlanner", optimal=True,
-                          note="no traverse elements: directional components (lookback=2) are exact")
+        return _fast_plan(prob, start, goal, prob.C + 1, name=name, optimal=True,
+                          note="no traverse elements: directional components (lookback=2) are exact",
+                          deadline=deadline)
     tether = _fast_tether(prob)
     if tether is None or not prob.traverse:
         return label_search(prob, start, goal, mode="exact", max_labels=max_labels,
-                            planner="ExactTetherPlanner", optimal=True, note=EXACT_NOTE)
+                            planner=name, optimal=True, note=EXACT_NOTE, deadline=deadline)
     t0 = time.perf_counter()
     start, goal = prob.endpoints(start, goal)
     search = _TetherSearch(prob, tether)
@@ -115,16 +136,19 @@ def exact_search(prob: Problem, start, goal, *, max_labels: int) -> Plan:
     loc, act = prob.locale_cost(prob.locale), prob.action_cost(prob.action)
     h = cost_to_go_bound(prob.free_pad, prob.offsets, loc + search.traverse_bound(), act.min(axis=0),
                          prob.flat(goal))
+    deadline.check(name)
     ACTIVE.append(search)
     try:
         status, lab, parent, cell, cost, expansions, labels, sids = exact_tether_dijkstra(
             prob.free_pad, prob.offsets, loc, act,
             np.array(tether.grid._occ3, dtype=np.bool_, order="C"), search.cells, float(tether.step_size),
             prob.flat(start), prob.flat(goal), row, la, pr, nc, int(max_labels), np.where(np.isfinite(h), h, 0.0),
-            search.motion_class, search.free_index, jrow,
+            search.motion_class, search.free_index, jrow, deadline.at,
         )
     finally:
         ACTIVE.pop()
+    if status == 3:
+        raise deadline.error(name, expansions)
     if status == 2:
         raise LabelLimitError(
             f"ExactTetherPlanner created more than max_labels={max_labels} labels ({expansions} expanded, "
