@@ -40,6 +40,7 @@ from envs.trial import TrialRunner
 from training.collect_trials import trial_seed
 from training.evaluate import planning_model
 from training.paths import FAMILIES, random_path
+from training.workers import die_with_parent
 
 ROOT = Path(__file__).resolve().parents[1]
 K_CONTACTS = risk.FEATURE_NAMES.index("tether_contacts")
@@ -72,7 +73,7 @@ def fly_all(jobs: list[tuple[list, int]], workers: int, desc: str = "flights") -
     size = max(1, min(25, -(-len(jobs) // workers)))
     chunks = [jobs[i : i + size] for i in range(0, len(jobs), size)]
     out: list = []
-    with Pool(workers) as pool, tqdm(total=len(jobs), desc=desc, unit="flight") as bar:
+    with Pool(workers, initializer=die_with_parent) as pool, tqdm(total=len(jobs), desc=desc, unit="flight") as bar:
         for res in pool.imap(_fly, chunks):
             out.extend(res)
             bar.update(len(res))

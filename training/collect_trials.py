@@ -10,11 +10,19 @@ Layout of the output folder::
 
     plan.json          the paths (cells, family, split, trials) and the resolved config
     shard_00000.npz    trials of jobs [0, shard_trials), ...
+    .collect.lock      held (flock) by the running collector; holds its pid
+
+One collector at a time per folder: a second one fails at once, naming the first's pid.
+Every shard found on ``--resume`` is checked against the plan (index, job ids, plan hash;
+:class:`training.shards.ShardPlan`), and workers exit when the collector dies
+(:func:`training.workers.die_with_parent`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import json
 import os
 import sys
@@ -29,11 +37,30 @@ from tqdm import tqdm
 
 from training import atomic
 from training import config as C
-from training.shards import ShardError, Trials, code_version, read_shard, write_shard
+from training.shards import (
+    PLAN_FILE,
+    ShardError,
+    ShardPlan,
+    Trials,
+    check_unique,
+    code_version,
+    read_shard,
+    shard_name,
+    stale_temps,
+    trial_seed,
+    write_shard,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
-__all__ = ["CollectConfig", "plan_paths", "collect", "main"]
+__all__ = ["CollectConfig", "CollectionLockedError", "check_scene", "plan_paths", "collect", "fly_paths", "trial_seed",
+           "main", "LOCK_FILE"]
+
+LOCK_FILE = ".collect.lock"
+
+
+class CollectionLockedError(ValueError):
+    """Another collector holds the output folder; the message names its pid."""
 
 
 @dataclass
@@ -78,16 +105,31 @@ class CollectConfig:
             raise C.ConfigError(f"collect.families: unknown or empty {bad}; known: {FAMILIES}")
         if self.workers < 0:
             raise C.ConfigError("collect.workers must be >= 0 (0 = all cores)")
+        check_scene(self.scene)
+
+
+def check_scene(scene: str) -> Path:
+    """The resolved scene file, checked to exist and to be a readable scene config."""
+    import yaml
+
+    import envs
+
+    f = resolve(scene)
+    if not f.is_file():
+        raise C.ConfigError(f"collect.scene: scene file {f} does not exist" if not f.exists()
+                            else f"collect.scene: {f} is not a file")
+    try:
+        envs.load_config(f)
+    except C.ConfigError as e:
+        raise C.ConfigError(f"collect.scene: {e}") from None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, TypeError, AttributeError) as e:
+        raise C.ConfigError(f"collect.scene: {f} is not a readable scene config: {type(e).__name__}: {e}") from None
+    return f
 
 
 def resolve(path: str) -> Path:
     p = Path(path)
     return p if p.is_absolute() else ROOT / p
-
-
-def trial_seed(seed: int, path_id: int, k: int) -> int:
-    """Seed of trial k of path ``path_id``: independent streams from one root seed."""
-    return int(np.random.SeedSequence([seed, path_id, k]).generate_state(1, dtype=np.uint32)[0])
 
 
 def plan_paths(cfg: CollectConfig) -> list[dict]:
@@ -132,15 +174,14 @@ def risk_elements_default(ctx):
     return risk.paper_elements(ctx, names=("distance", "visibility", "action_length", "turn"))
 
 
-def _jobs(plans: list[dict], seed: int) -> list[tuple[int, int, int]]:
-    return [(p["path_id"], k, trial_seed(seed, p["path_id"], k)) for p in plans for k in range(p["trials"])]
-
-
 # -- worker side ---------------------------------------------------------------------------------
 _RUNNER = None
 
 
 def _init_worker(scene_path: str) -> None:
+    from training.workers import die_with_parent
+
+    die_with_parent()  # first: a worker never outlives the collector, even a SIGKILLed one
     global _RUNNER
     from envs import TrialRunner
 
@@ -180,8 +221,36 @@ def fly_paths(scene: str | Path, jobs: list[tuple[list, int]], workers: int = 0,
 
 
 # -- main side -----------------------------------------------------------------------------------
-def _plan_file(out: Path, cfg: CollectConfig, resume: bool) -> list[dict]:
-    f = out / "plan.json"
+@contextlib.contextmanager
+def _folder_lock(out: Path):
+    """Hold an exclusive lock on the collection folder ``out`` (``flock`` on :data:`LOCK_FILE`,
+    which holds the owner's pid); another holder makes it fail at once. The kernel drops the
+    lock when this process dies, however it dies."""
+    f = out / LOCK_FILE
+    fd = os.open(f, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        owner = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise CollectionLockedError(
+            f"a collection is already running in {out} (pid {owner}, it holds {f}); "
+            "wait for it to finish, or use another --out"
+        ) from None
+    except BaseException:
+        os.close(fd)
+        raise
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock; the file stays (removing it would race a new holder)
+
+
+def _plan_file(out: Path, cfg: CollectConfig, resume: bool) -> dict:
+    """The plan of ``out`` (``plan.json``, written now for a new collection), as read back."""
+    f = out / PLAN_FILE
     ident = {"config": _identity(cfg), "code_version": code_version()}
     if f.is_file():
         try:
@@ -196,57 +265,81 @@ def _plan_file(out: Path, cfg: CollectConfig, resume: bool) -> list[dict]:
                     f"{out} holds trials from another {'config' if k == 'config' else 'code version'} "
                     f"({f}); use another --out or delete it"
                 )
-        return saved["paths"]
+        if "paths" not in saved:
+            raise ShardError(f"{f} is corrupt: it has no paths")
+        return saved
     plans = plan_paths(cfg)
-    out.mkdir(parents=True, exist_ok=True)
     atomic.write_text(f, json.dumps(ident | {"paths": plans}))
-    return plans
+    return json.loads(f.read_text())
 
 
-def collect(cfg: CollectConfig, resume: bool = True, progress: bool = True) -> Path:
-    """Collect (or finish collecting) the trials of ``cfg``; returns the output folder."""
-    out = resolve(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in out.glob(".shard_*.tmp"):
-        stale.unlink()  # left by a killed worker: its shard is flown again
-    plans = _plan_file(out, cfg, resume)
-    cells = {p["path_id"]: p["cells"] for p in plans}
-    jobs = _jobs(plans, cfg.seed)
-    meta = {"code_version": code_version(), "collect_hash": C.config_hash(_identity(cfg))}
-    shards = [jobs[i : i + cfg.shard_trials] for i in range(0, len(jobs), cfg.shard_trials)]
-    todo, done_trials = [], 0
-    for s, chunk in enumerate(shards):
-        f = out / f"shard_{s:05d}.npz"
-        if f.is_file():
-            t, m = read_shard(f)
-            if m.get("collect_hash") != meta["collect_hash"] or len(t) != len(chunk):
-                raise ShardError(f"shard {f} does not belong to this collection; use another --out")
-            done_trials += len(t)
-        else:
-            todo.append((s, [(s * cfg.shard_trials + i, *j) for i, j in enumerate(chunk)]))
-    workers = cfg.workers or os.cpu_count() or 1
-    bar = tqdm(total=len(jobs), initial=done_trials, desc="trials", unit="trial", disable=not progress)
-    if todo:
-        ctx = get_context("spawn")
-        scene = str(resolve(cfg.scene))
-        with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_init_worker, initargs=(scene,)) as ex:
-            futs = {
-                ex.submit(_run_shard, str(out / f"shard_{s:05d}.npz"), chunk, cells, meta | {"shard": s}): s
-                for s, chunk in todo
-            }
-            try:
-                for fut in as_completed(futs):
-                    bar.update(fut.result())
-            except BrokenProcessPool:
-                raise RuntimeError(
-                    f"a trial worker died; finished shards are kept in {out}: rerun with --resume"
-                ) from None
-            except KeyboardInterrupt:
-                for f in futs:
-                    f.cancel()
-                ex.shutdown(wait=False, cancel_futures=True)
-                raise
-    bar.close()
+def _done_shards(out: Path, plan: ShardPlan, meta: dict) -> set[int]:
+    """Indices of the finished shards in ``out``, each checked against the plan; any shard
+    file that is not the planned one under its name is refused, naming it."""
+    done, owner = set(), {}
+    for f in sorted(out.glob("shard_*.npz")):
+        t, m = read_shard(f)
+        if m.get("collect_hash") != meta["collect_hash"]:
+            raise ShardError(f"shard {f} does not belong to this collection; use another --out")
+        done.add(plan.check(f, t, m))
+        check_unique(f, t.job, owner)
+    return done
+
+
+def collect(cfg: CollectConfig, resume: bool = True, progress: bool = True, flag: str = "collect.out") -> Path:
+    """Collect (or finish collecting) the trials of ``cfg``; returns the output folder.
+
+    ``flag`` names the output folder's setting in errors (``--out`` from the command line).
+
+    Raises
+    ------
+    ConfigError
+        The scene file is missing or not a scene config (nothing is written then).
+    OutDirError
+        The output folder cannot be written.
+    CollectionLockedError
+        Another collector is running in the output folder.
+    ShardError
+        The folder holds another collection's trials, or a shard that is not the planned one.
+    """
+    scene = str(check_scene(cfg.scene))
+    out = atomic.prepare_out(resolve(cfg.out), flag=flag)
+    with _folder_lock(out):
+        for stale in stale_temps(out):
+            stale.unlink(missing_ok=True)  # its writer died: the shard is flown again
+        saved = _plan_file(out, cfg, resume)
+        plan = ShardPlan.from_plan(saved)
+        cells = {p["path_id"]: p["cells"] for p in saved["paths"]}
+        meta = {"code_version": code_version(), "collect_hash": C.config_hash(_identity(cfg)), "plan_hash": plan.hash}
+        done = _done_shards(out, plan, meta)
+        todo = [(s, [tuple(int(x) for x in row) for row in jobs]) for s, jobs in enumerate(plan.shards)
+                if s not in done]
+        n_jobs = sum(len(j) for j in plan.shards)
+        workers = cfg.workers or os.cpu_count() or 1
+        bar = tqdm(total=n_jobs, initial=n_jobs - sum(len(j) for _, j in todo), desc="trials", unit="trial",
+                   disable=not progress)
+        if todo:
+            ctx = get_context("spawn")
+            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_init_worker,
+                                     initargs=(scene,)) as ex:
+                futs = {
+                    ex.submit(_run_shard, str(out / shard_name(s)), chunk, cells,
+                              meta | {"shard": s, "jobs": [j[0] for j in chunk]}): s
+                    for s, chunk in todo
+                }
+                try:
+                    for fut in as_completed(futs):
+                        bar.update(fut.result())
+                except BrokenProcessPool:
+                    raise RuntimeError(
+                        f"a trial worker died; finished shards are kept in {out}: rerun with --resume"
+                    ) from None
+                except KeyboardInterrupt:
+                    for f in futs:
+                        f.cancel()
+                    ex.shutdown(wait=False, cancel_futures=True)
+                    raise
+        bar.close()
     return out
 
 
@@ -280,7 +373,7 @@ def main(argv: list[str] | None = None) -> Path:
             over = C._deep_update(dict(raw["collect"]), over)
             data_path = None
     cfg = C.load(CollectConfig, data_path, over)
-    return collect(cfg, resume=a.resume)
+    return collect(cfg, resume=a.resume, flag="--out" if a.out else "collect.out")
 
 
 if __name__ == "__main__":

@@ -8,7 +8,19 @@ never leaves half a shard that would be counted twice.
 Arrays in a shard (T trials, N = total states):
 ``job`` (T,) job ids, ``path_id`` (T,), ``seed`` (T,), ``fail`` (T,) failing state or -1,
 ``reason`` (T,) str ("" on success), ``length`` (T,) states per path, ``cells`` (N, dim),
-``features`` (N, 6), and ``meta`` (a JSON string: config hash, code version, shard index).
+``features`` (N, 6), and ``meta`` (a JSON string: config hash, code version, and what ties
+the shard to its place in the plan: ``shard`` its index, ``jobs`` its job ids, ``plan_hash``
+the hash of the folder's ``plan.json``).
+
+A collection folder holds ``plan.json`` (written by :mod:`training.collect_trials`): the
+paths, their trial counts and the config, from which the jobs of every shard follow (job
+``j`` is the j-th (path, trial) pair of the plan, shard ``s`` holds jobs
+``[s * shard_trials, (s + 1) * shard_trials)``). :class:`ShardPlan` checks each shard
+against it, so a copied, renamed, extra or foreign shard is refused by name, and no trial is
+ever counted twice.
+
+A shard being written is ``.shard_NNNNN.npz.<pid>.tmp``: unique to its writer, removed by it
+on failure, and by a later collector only once that pid is dead (:func:`stale_temps`).
 """
 
 from __future__ import annotations
@@ -16,12 +28,22 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ShardError", "Trials", "write_shard", "read_shard", "load_trials", "code_version"]
+__all__ = [
+    "ShardError", "Trials", "ShardPlan", "write_shard", "read_shard", "load_trials", "code_version",
+    "trial_seed", "shard_name", "plan_hash", "stale_temps", "check_unique", "PLAN_FILE",
+]
+
+PLAN_FILE = "plan.json"
+"""The plan of a collection folder: ``{"config": ..., "code_version": ..., "paths": [...]}``."""
+_SHARD_RE = re.compile(r"shard_(\d{5})\.npz")
+_TMP_RE = re.compile(r"\.shard_\d+\.npz\.(\d+)\.tmp")
+_PLAN_KEYS = ("shard", "jobs", "plan_hash")
 
 
 class ShardError(ValueError):
@@ -37,6 +59,129 @@ def code_version() -> str:
             h.update(f.relative_to(root).as_posix().encode())
             h.update(f.read_bytes())
     return h.hexdigest()[:12]
+
+
+def trial_seed(seed: int, path_id: int, k: int) -> int:
+    """Seed of trial k of path ``path_id``: independent streams from one root seed."""
+    return int(np.random.SeedSequence([seed, path_id, k]).generate_state(1, dtype=np.uint32)[0])
+
+
+def shard_name(index: int) -> str:
+    return f"shard_{index:05d}.npz"
+
+
+def plan_hash(plan: dict) -> str:
+    """Short stable hash of a plan (the content of ``plan.json``)."""
+    return hashlib.sha256(json.dumps(plan, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class ShardPlan:
+    """The shards a plan calls for: per shard, its jobs as (job id, path id, trial k, seed) rows."""
+
+    hash: str
+    shards: tuple[np.ndarray, ...]
+
+    @classmethod
+    def from_plan(cls, plan: dict) -> ShardPlan:
+        """From the content of ``plan.json`` (config ``seed`` and ``shard_trials``, ``paths``)."""
+        try:
+            seed, size = int(plan["config"]["seed"]), int(plan["config"]["shard_trials"])
+            pairs = [(int(p["path_id"]), k) for p in plan["paths"] for k in range(int(p["trials"]))]
+        except (KeyError, TypeError, ValueError) as e:
+            raise ShardError(f"plan is corrupt: {type(e).__name__}: {e}") from None
+        jobs = np.array([(j, pid, k, trial_seed(seed, pid, k)) for j, (pid, k) in enumerate(pairs)],
+                        dtype=np.int64).reshape(-1, 4)
+        return cls(plan_hash(plan), tuple(jobs[lo : lo + size] for lo in range(0, len(jobs), size)))
+
+    @classmethod
+    def load(cls, folder: Path) -> ShardPlan | None:
+        """The plan of a collection folder, or None if it has no ``plan.json``."""
+        f = Path(folder) / PLAN_FILE
+        if not f.is_file():
+            return None
+        try:
+            plan = json.loads(f.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise ShardError(f"{f} is corrupt: {e}") from None
+        try:
+            return cls.from_plan(plan)
+        except ShardError as e:
+            raise ShardError(f"{f}: {e}") from None
+
+    def __len__(self) -> int:
+        return len(self.shards)
+
+    def check(self, path: Path, trials: Trials, meta: dict) -> int:
+        """Check that ``path`` is the shard the plan puts under its name; returns its index.
+
+        Raises :class:`ShardError` naming the file for a shard that is not planned (name or
+        index), is misplaced (its metadata names another index: a copy or a renamed file), is
+        a duplicate of another shard, belongs to another plan, or holds other trials than the
+        planned ones.
+        """
+        path = Path(path)
+        fix = "delete it and rerun the collection with --resume"
+        m = _SHARD_RE.fullmatch(path.name)
+        if m is None:
+            raise ShardError(f"shard {path} is not planned: not a shard_NNNNN.npz name of this collection; {fix}")
+        index = int(m.group(1))
+        if index >= len(self):
+            raise ShardError(
+                f"shard {path} is not planned: the plan has shards {shard_name(0)} to "
+                f"{shard_name(len(self) - 1)} (an extra or copied shard?); {fix}"
+            )
+        missing = [k for k in _PLAN_KEYS if k not in meta]
+        if missing:
+            raise ShardError(f"shard {path} has no {'/'.join(missing)} in its metadata: written by an older "
+                             f"collector or not a shard of this folder; {fix}")
+        if meta["shard"] != index:
+            other = meta["shard"]
+            dup = ""
+            if isinstance(other, int) and 0 <= other < len(self) and (path.with_name(shard_name(other))).is_file():
+                dup = f", a duplicate of {shard_name(other)}"
+            raise ShardError(f"shard {path} is misplaced: its metadata says it is shard {other!r}, not {index}"
+                             f" (a copied or renamed file{dup}); {fix}")
+        if meta["plan_hash"] != self.hash:
+            raise ShardError(f"shard {path} belongs to another plan (plan hash {meta['plan_hash']!r}, "
+                             f"{PLAN_FILE} here has {self.hash!r}); {fix}")
+        want = self.shards[index]
+        if list(meta["jobs"]) != want[:, 0].tolist():
+            raise ShardError(f"shard {path} is misplaced: its metadata lists other jobs than the plan's jobs "
+                             f"{_span(want[:, 0])} of shard {index}; {fix}")
+        got = np.stack([trials.job, trials.path_id, trials.seed]) if len(trials.job) == len(want) else None
+        if got is None or not np.array_equal(got, want[:, [0, 1, 3]].T):
+            raise ShardError(f"shard {path} holds other trials than the planned jobs {_span(want[:, 0])} "
+                             f"(job id, path id, seed) of shard {index}; {fix}")
+        return index
+
+
+def _span(jobs: np.ndarray) -> str:
+    return f"{jobs[0]}..{jobs[-1]}" if len(jobs) else "(none)"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    try:  # a zombie is dead: it only waits to be reaped
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        return stat[stat.rindex(")") + 2] != "Z"
+    except (OSError, ValueError, IndexError):
+        return True
+
+
+def stale_temps(folder: Path) -> list[Path]:
+    """Temporary shard files of ``folder`` whose writer (the pid in the name) is dead."""
+    out = []
+    for f in Path(folder).glob(".shard_*.tmp"):
+        m = _TMP_RE.fullmatch(f.name)
+        if m is not None and int(m.group(1)) != os.getpid() and not _pid_alive(int(m.group(1))):
+            out.append(f)
+    return out
 
 
 @dataclass
@@ -105,20 +250,28 @@ class Trials:
 
 
 def write_shard(path: Path, trials: Trials, meta: dict) -> None:
-    """Write ``trials`` to ``path`` atomically (temporary file + rename)."""
+    """Write ``trials`` to ``path`` atomically (temporary file + rename).
+
+    The temporary file ``.<name>.<pid>.tmp`` is unique to this process; it is removed here if
+    the write fails, and otherwise only by a later collector once this pid is dead.
+    """
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        np.savez(
-            fh,
-            meta=np.array(json.dumps(meta)),
-            job=trials.job, path_id=trials.path_id, seed=trials.seed, fail=trials.fail,
-            reason=trials.reason.astype(str), length=trials.length, cells=trials.cells,
-            features=trials.features,
-        )
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(
+                fh,
+                meta=np.array(json.dumps(meta)),
+                job=trials.job, path_id=trials.path_id, seed=trials.seed, fail=trials.fail,
+                reason=trials.reason.astype(str), length=trials.length, cells=trials.cells,
+                features=trials.features,
+            )
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def read_shard(path: Path) -> tuple[Trials, dict]:
@@ -145,17 +298,48 @@ def read_shard(path: Path) -> tuple[Trials, dict]:
 
 
 def load_trials(shard_dir: Path, expect: dict | None = None) -> tuple[Trials, list[dict]]:
-    """All shards of a directory; ``expect`` keys (e.g. config_hash) must match each shard's meta."""
+    """All shards of a directory; ``expect`` keys (e.g. config_hash) must match each shard's meta.
+
+    In a collection folder (one with ``plan.json``) every shard is checked against the plan
+    (:meth:`ShardPlan.check`): a duplicate, misplaced, foreign or unplanned shard raises
+    :class:`ShardError` naming it. In any folder, a job id held by two shards raises too, so
+    no trial is counted twice. Shards are returned in file-name order.
+    """
     shard_dir = Path(shard_dir)
     files = sorted(shard_dir.glob("shard_*.npz"))
     if not files:
         raise ShardError(f"no shards in {shard_dir}: the dataset is empty")
+    plan = ShardPlan.load(shard_dir)
     parts, metas = [], []
+    owner: dict[int, Path] = {}
     for f in files:
         t, meta = read_shard(f)
         for k, v in (expect or {}).items():
             if meta.get(k) != v:
                 raise ShardError(f"shard {f} has {k}={meta.get(k)!r}, expected {v!r}")
+        if plan is not None:
+            plan.check(f, t, meta)
+        elif "plan_hash" in meta:
+            raise ShardError(f"shard {f} belongs to a plan, but {shard_dir / PLAN_FILE} is missing: "
+                             "its trials cannot be checked against it")
+        elif "shard" in meta:
+            m = _SHARD_RE.fullmatch(f.name)
+            if m is None or int(m.group(1)) != meta["shard"]:
+                raise ShardError(f"shard {f} is misplaced: its metadata says it is shard {meta['shard']!r}")
+        check_unique(f, t.job, owner)
         parts.append(t)
         metas.append(meta)
     return Trials.concat(parts), metas
+
+
+def check_unique(path: Path, jobs: np.ndarray, owner: dict[int, Path]) -> None:
+    """Refuse a shard whose job ids are already held by another (``owner``: job id -> file,
+    updated in place) or repeated within it."""
+    ids = [int(j) for j in jobs]
+    if len(set(ids)) != len(ids):
+        raise ShardError(f"shard {path} holds some job ids twice: its trials would be counted twice")
+    clash = [j for j in ids if j in owner]
+    if clash:
+        raise ShardError(f"shard {path} repeats job ids {clash[:5]}{'...' if len(clash) > 5 else ''} of "
+                         f"{owner[clash[0]]}: a duplicate shard, its trials would be counted twice")
+    owner.update(dict.fromkeys(ids, path))
