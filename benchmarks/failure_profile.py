@@ -189,13 +189,14 @@ CHANNELS: dict[str, dict[str, object]] = {
     "turbulence": {"disturbances.turbulence_base": 0.0, "disturbances.turbulence_wall": 0.0,
                    "disturbances.turbulence_gap": 0.0, "disturbances.tether_sway": 0.0},
     "localisation": {"disturbances.loc_noise_base": 0.0, "disturbances.loc_noise_vis": 0.0,
-                     "disturbances.loc_noise_range": 0.0, "disturbances.vel_noise": 0.0},
+                     "disturbances.loc_noise_range": 0.0, "disturbances.vel_noise": 0.0,
+                     "disturbances.loc_latency": 0.0},
     "snags": {"disturbances.snag_rate": 0.0},
     "cable": {"tether.enabled": False},
 }
 """The stochastic channels of the simulator and the settings that switch each off:
 confined-flow turbulence (and the gusts' tug on the cable), localisation noise (camera,
-tether angle, velocity), snags, and the cable itself (an untethered UAV)."""
+tether angle, velocity, and the fix's latency), snags, and the cable itself (an untethered UAV)."""
 
 
 def profile_config(physics: str | None = None, off=()) -> StairConfig:
@@ -224,11 +225,19 @@ def _fly(job):
 
 
 def main(trials: int = 200, workers: int = 2, viewpoint_trials: int | None = None,
-         physics: str | None = None, off=(), quiet: bool = False) -> dict:
+         physics: str | None = None, off=(), quiet: bool = False, only=None) -> dict:
+    """Fly every family (or the families in ``only``) ``trials`` times; rates with CIs."""
     cfg = profile_config(physics, off)
     r = TrialRunner(cfg)
     ctx = r.scene.feature_context
-    cases = [(fam, lab, path) for fam, items in families(r.scene).items() for lab, path in items]
+    fams = families(r.scene)
+    if only is not None:
+        unknown = sorted(set(only) - set(fams) - {"viewpoints"})
+        if unknown:
+            raise ValueError(f"unknown famil(ies) {unknown}; families are {sorted(fams) + ['viewpoints']}")
+        fams = {k: v for k, v in fams.items() if k in only}
+        viewpoint_trials = viewpoint_trials if "viewpoints" in only else 0
+    cases = [(fam, lab, path) for fam, items in fams.items() for lab, path in items]
     if viewpoint_trials != 0:
         cases += [("viewpoints", k, v) for k, v in reference_paths(r.scene).items()]
     r.close()
@@ -265,8 +274,9 @@ if __name__ == "__main__":
                     help="trials per reference path (default --trials; 0 leaves them out)")
     ap.add_argument("--physics", default=None, help="simulator overlay, e.g. configs/physics_continuous.yaml")
     ap.add_argument("--off", nargs="*", default=(), help=f"channels switched off: {sorted(CHANNELS)}")
+    ap.add_argument("--only", nargs="*", default=None, help="families to fly (default all)")
     a = ap.parse_args()
     try:
-        print(json.dumps(main(a.trials, a.workers, a.viewpoint_trials, a.physics, tuple(a.off))))
+        print(json.dumps(main(a.trials, a.workers, a.viewpoint_trials, a.physics, tuple(a.off), only=a.only)))
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None

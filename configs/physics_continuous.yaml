@@ -11,3 +11,4 @@ sim:
 disturbances:
   turn_gain: 0.0      # no disturbance is computed from a lattice feature
   accel_gain: 0.0
+  loc_latency: 0.1    # [s] age of the camera tracker's position fix

@@ -290,6 +290,11 @@ class DisturbanceConfig:
     """Extra localisation noise std [m] per metre of paid-out tether (tether-angle estimate)."""
     loc_tau: float = 0.3
     """Correlation time [s] of the localisation error."""
+    loc_latency: float = 0.0
+    """Age [s] of the position fix the controller sees (rounded to control steps): the
+    ground robot's camera tracker delivers where the UAV was. The velocity estimate stays
+    current (an IMU-aided filter). Continuous flight: 0.1 s (a 30 fps frame, ~30-50 ms of
+    detection and tracking, ~20 ms of radio link to the UAV). 0 in the ``stop`` simulator."""
     vel_noise: float = 0.05
     """Velocity estimate noise std [m/s]."""
     tether_bias: float = 0.04

@@ -27,6 +27,7 @@ Two ways to fly a move (``sim.flight``):
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -134,6 +135,8 @@ class StairSim:
         self.detector = FailureDetector(cfg.failure, timeout, timers=not self.continuous)
         self.ref = LegReference(cfg.sim.move_time, cfg.sim.reference_tau, start)
         self.tether_error = np.zeros(3)
+        # The tracker's fixes, oldest first: the controller sees the one loc_latency old.
+        self._fixes: deque = deque(maxlen=int(round(cfg.disturbances.loc_latency * cfg.sim.control_hz)) + 1)
         self.time = 0.0
         self.contact_time = 0.0
         self.link_seconds = 0.0
@@ -290,7 +293,8 @@ class StairSim:
         tl = teth.length if teth is not None else 0.0
         dist = self.dist.step(self.dt_ctrl, clearance, gap, vis, self.n_contacts, tl, to_anchor,
                               tether_error=self.tether_error if self.continuous and teth is not None else None)
-        self.est_pos = st.pos + dist.loc_error
+        self._fixes.append(st.pos)
+        self.est_pos = self._fixes[0] + dist.loc_error
         self.est_vel = st.vel + dist.vel_error
         out = self.ctrl.compute(self.est_pos, self.est_vel, st.rot, st.omega_body, ref_pos, ref_vel, ref_acc)
         self.uav.set_command(out.thrust, out.torque, st, dist.force, dist.torque)

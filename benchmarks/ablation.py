@@ -1,0 +1,82 @@
+"""Which physics makes which factor risky: the failure profile with each stochastic channel
+switched off in turn, and with every channel off but localisation noise.
+
+Runs :func:`failure_profile.main` (same families, same seeds) once per setting: all
+channels on, each of ``failure_profile.CHANNELS`` off (turbulence, localisation, snags,
+the cable itself), and ``localisation_only``. Prints one JSON line: per setting, per
+family and level, the failure rate with its 95% Wilson CI, and the check of the issue's
+target (with localisation noise alone, the 180-degree reversal and the sqrt3-cell line
+near obstacles each fail more often than the straight face line from the same start,
+CIs not overlapping).
+
+    python benchmarks/ablation.py [--trials 200] [--workers 2] [--physics configs/physics_continuous.yaml]
+        [--only near_obstacle turn action_length ...] [--out runs/ablation]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import failure_profile as fp  # noqa: E402
+
+from training.atomic import prepare_out, write_text  # noqa: E402
+
+DEFAULT_PHYSICS = "configs/physics_continuous.yaml"
+
+
+def settings() -> dict[str, tuple[str, ...]]:
+    """Setting name -> channels switched off."""
+    out: dict[str, tuple[str, ...]] = {"all_on": ()}
+    out.update({f"no_{ch}": (ch,) for ch in fp.CHANNELS})
+    out["localisation_only"] = tuple(ch for ch in fp.CHANNELS if ch != "localisation")
+    return out
+
+
+def above(a: dict, b: dict) -> bool:
+    """``a`` fails more often than ``b`` with non-overlapping 95% CIs."""
+    return a["ci95"][0] > b["ci95"][1]
+
+
+def target(profile: dict) -> dict:
+    """The issue's check on one profile (needs the near_obstacle family)."""
+    near = profile.get("near_obstacle")
+    if not near:
+        return {"checked": False}
+    return {
+        "checked": True,
+        "reversal_above_straight": above(near["reversal"], near["straight"]),
+        "sqrt3_above_straight": above(near["sqrt3"], near["straight"]),
+    }
+
+
+def main(trials: int = 200, workers: int = 2, physics: str = DEFAULT_PHYSICS, only=None, out: str | None = None) -> dict:
+    if trials < 1:
+        raise ValueError(f"--trials must be >= 1, got {trials}")
+    res: dict = {"trials": trials, "physics": physics, "settings": {}}
+    for name, off in settings().items():
+        prof = fp.main(trials, workers, viewpoint_trials=0, physics=physics, off=off, quiet=True, only=only)
+        res["settings"][name] = {"off": list(off), "profile": prof, "target": target(prof)}
+    res["target_localisation_only"] = res["settings"]["localisation_only"]["target"]
+    if out is not None:
+        d = prepare_out(out)
+        write_text(d / "ablation.json", json.dumps(res, indent=1))
+    return res
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=200)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--physics", default=DEFAULT_PHYSICS)
+    ap.add_argument("--only", nargs="*", default=None, help="families to fly (default all)")
+    ap.add_argument("--out", default=None, help="also write ablation.json here")
+    a = ap.parse_args()
+    try:
+        print(json.dumps(main(a.trials, a.workers, a.physics, a.only, a.out)))
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
