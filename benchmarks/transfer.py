@@ -50,6 +50,8 @@ CURVES = "configs/risk_curves.yaml"
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default="configs/stairwell_wide.yaml", help="scene config the model never saw")
+    ap.add_argument("--physics", default=None,
+                    help="simulator overlay (default: the one the model's trials were flown with, collect.physics)")
     ap.add_argument("--model", default="runs/default/model.pt", help="LearnedRisk model file (fit_risk.py)")
     ap.add_argument("--paths", type=int, default=20, help="distinct held-out paths")
     ap.add_argument("--trials", type=int, default=100, help="trials per path")
@@ -90,10 +92,10 @@ def held_out_paths(scene: Path, n: int, seed: int) -> list[dict]:
         m += n - len(plans)
 
 
-def fly(scene: Path, plans: list[dict], trials: int, seed: int, workers: int) -> np.ndarray:
-    """(paths, trials) bool array: did trial k of path i fail."""
+def fly(scene: Path, plans: list[dict], trials: int, seed: int, workers: int, physics: str | None = None) -> np.ndarray:
+    """(paths, trials) bool array: did trial k of path i fail (simulator overlay ``physics``)."""
     jobs = [(p["cells"], trial_seed(seed, p["path_id"], k)) for p in plans for k in range(trials)]
-    recs = fly_paths(scene, jobs, workers, desc="transfer trials")
+    recs = fly_paths(scene, jobs, workers, desc="transfer trials", physics=physics)
     return np.array([not r.success for r in recs]).reshape(len(plans), trials)
 
 
@@ -162,11 +164,12 @@ def main(argv: list[str] | None = None) -> dict:
     scene, model = check_args(a)
     out = atomic.prepare_out(resolve(a.out))
     plans = held_out_paths(scene, a.paths, a.seed)
-    failed = fly(scene, plans, a.trials, a.seed, a.workers)
+    physics = a.physics if a.physics is not None else model.config.get("run", {}).get("collect", {}).get("physics")
+    failed = fly(scene, plans, a.trials, a.seed, a.workers, physics)
     pred = predictions(scene, model, plans)
     rows = path_rows(plans, pred, failed)
     result = {"scene": str(scene), "model": str(resolve(a.model)),
-              "model_scene": model.config.get("run", {}).get("collect", {}).get("scene"),
+              "model_scene": model.config.get("run", {}).get("collect", {}).get("scene"), "physics": physics,
               "seed": a.seed, "paths": len(rows), "trials_per_path": a.trials, "trials": int(failed.size),
               "failures": int(failed.sum()), "base_rate": float(failed.mean()), **score(pred, failed),
               "tolerance": CALIBRATION_TOLERANCE, "inside_ci": sum(r["inside_ci"] for r in rows),

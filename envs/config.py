@@ -260,6 +260,12 @@ class TetherConfig:
 
 @dataclass(frozen=True)
 class DisturbanceConfig:
+    turbulence_level: float = 1.0
+    """The one global difficulty knob: a factor on every turbulent force and torque (free
+    air, wall, gap, and the gusts' tug on the cable); how gusty the stairwell is
+    (ventilation, stack effect, the UAV's own recirculation). Set once so that the good
+    viewpoint paths fail in the range the paper saw; every factor's effect is then measured,
+    not set."""
     turbulence_base: float = 0.015
     """Turbulent force std in free air, as a fraction of the UAV weight."""
     turbulence_wall: float = 0.20

@@ -149,7 +149,7 @@ class Disturbances:
             per-contact bias ``tether_bias``.
         """
         c = self.cfg
-        sigma = self.mg * (
+        sigma = self.mg * c.turbulence_level * (
             c.turbulence_base
             + c.turbulence_wall * np.exp(-max(clearance, 0.0) / c.wall_scale)
             + c.turbulence_gap * np.exp(-max(gap_width - 2 * self.radius, 0.0) / c.gap_scale)
@@ -157,7 +157,7 @@ class Disturbances:
         self.turb = self._ou(self.turb, sigma, c.turbulence_tau, dt)
         self.turb_t = self._ou(self.turb_t, c.torque_ratio * sigma, c.turbulence_tau, dt)
         self.transient = self.transient * np.exp(-dt / c.transient_tau)
-        self.sway = self._ou(self.sway, self.mg * c.tether_sway * tether_length, c.turbulence_tau, dt)
+        self.sway = self._ou(self.sway, self.mg * c.turbulence_level * c.tether_sway * tether_length, c.turbulence_tau, dt)
         sig_loc = (c.loc_noise_base + c.loc_noise_vis * (1.0 - min(max(float(visibility), 0.0), 1.0))
                    + c.loc_noise_range * tether_length)
         self.loc = self._ou(self.loc, sig_loc, c.loc_tau, dt)

@@ -305,3 +305,9 @@ def test_row11_cli_prints_one_line_for_an_existing_file(tmp_path):
     lines = [ln for ln in r.stderr.strip().splitlines() if not ln.startswith("pybullet build time")]  # C import banner
     assert lines == [f"error: cannot write --out {f}: it exists and is not a folder"]
     assert r.stdout == ""
+
+
+def test_a_missing_physics_overlay_is_refused_before_anything_is_written(tmp_path):
+    with pytest.raises(C.ConfigError, match="collect.physics: overlay file .*nope.yaml does not exist"):
+        CollectConfig(out=str(tmp_path / "t"), physics="nope.yaml").validate()
+    assert not (tmp_path / "t").exists()

@@ -69,6 +69,9 @@ class CollectConfig:
 
     scene: str = "configs/staircase.yaml"
     """Simulator/scene config (relative to the project root or absolute)."""
+    physics: str | None = None
+    """Simulator overlay merged over the scene file (``envs.load_config(scene, overlay=)``),
+    e.g. ``configs/physics_continuous.yaml``; None: the scene file's own simulator."""
     out: str = "runs/trials"
     """Output folder for plan.json and shards (relative to the project root or absolute)."""
     seed: int = 0
@@ -105,10 +108,10 @@ class CollectConfig:
             raise C.ConfigError(f"collect.families: unknown or empty {bad}; known: {FAMILIES}")
         if self.workers < 0:
             raise C.ConfigError("collect.workers must be >= 0 (0 = all cores)")
-        check_scene(self.scene)
+        check_scene(self.scene, self.physics)
 
 
-def check_scene(scene: str) -> Path:
+def check_scene(scene: str, physics: str | None = None) -> Path:
     """The resolved scene file, checked to exist and to be a readable scene config."""
     import yaml
 
@@ -118,8 +121,13 @@ def check_scene(scene: str) -> Path:
     if not f.is_file():
         raise C.ConfigError(f"collect.scene: scene file {f} does not exist" if not f.exists()
                             else f"collect.scene: {f} is not a file")
+    overlay = None
+    if physics is not None:
+        overlay = resolve(physics)
+        if not overlay.is_file():
+            raise C.ConfigError(f"collect.physics: overlay file {overlay} does not exist")
     try:
-        envs.load_config(f)
+        envs.load_config(f, overlay=overlay)
     except C.ConfigError as e:
         raise C.ConfigError(f"collect.scene: {e}") from None
     except (OSError, UnicodeDecodeError, yaml.YAMLError, TypeError, AttributeError) as e:
@@ -178,14 +186,14 @@ def risk_elements_default(ctx):
 _RUNNER = None
 
 
-def _init_worker(scene_path: str) -> None:
+def _init_worker(scene_path: str, physics: str | None = None) -> None:
     from training.workers import die_with_parent
 
     die_with_parent()  # first: a worker never outlives the collector, even a SIGKILLed one
     global _RUNNER
-    from envs import TrialRunner
+    from envs import TrialRunner, load_config
 
-    _RUNNER = TrialRunner(scene_path)
+    _RUNNER = TrialRunner(load_config(scene_path, overlay=physics) if physics else scene_path)
 
 
 def _run_shard(shard_path: str, jobs: list[tuple[int, int, int, int]], cells: dict, meta: dict) -> int:
@@ -200,14 +208,16 @@ def _fly_chunk(jobs: list[tuple[int, list, int]]) -> list[tuple[int, object]]:
 
 
 def fly_paths(scene: str | Path, jobs: list[tuple[list, int]], workers: int = 0, desc: str = "trials",
-              chunk: int = 20, progress: bool = True) -> list:
-    """Fly ``(path, seed)`` jobs in parallel simulator processes; records in job order."""
+              chunk: int = 20, progress: bool = True, physics: str | Path | None = None) -> list:
+    """Fly ``(path, seed)`` jobs in parallel simulator processes (the scene file with the
+    simulator overlay ``physics``, if given); records in job order."""
     workers = workers or os.cpu_count() or 1
     chunks = [[(i, p, s) for i, (p, s) in enumerate(jobs)][lo : lo + chunk] for lo in range(0, len(jobs), chunk)]
     out: list = [None] * len(jobs)
     bar = tqdm(total=len(jobs), desc=desc, unit="trial", disable=not progress)
     with ProcessPoolExecutor(max(1, min(workers, len(chunks))), mp_context=get_context("spawn"),
-                             initializer=_init_worker, initargs=(str(resolve(str(scene))),)) as ex:
+                             initializer=_init_worker,
+                             initargs=(str(resolve(str(scene))), None if physics is None else str(resolve(str(physics))))) as ex:
         try:
             for fut in as_completed([ex.submit(_fly_chunk, c) for c in chunks]):
                 res = fut.result()
@@ -302,7 +312,8 @@ def collect(cfg: CollectConfig, resume: bool = True, progress: bool = True, flag
     ShardError
         The folder holds another collection's trials, or a shard that is not the planned one.
     """
-    scene = str(check_scene(cfg.scene))
+    scene = str(check_scene(cfg.scene, cfg.physics))
+    physics = None if cfg.physics is None else str(resolve(cfg.physics))
     out = atomic.prepare_out(resolve(cfg.out), flag=flag)
     with _folder_lock(out):
         for stale in stale_temps(out):
@@ -321,7 +332,7 @@ def collect(cfg: CollectConfig, resume: bool = True, progress: bool = True, flag
         if todo:
             ctx = get_context("spawn")
             with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_init_worker,
-                                     initargs=(scene,)) as ex:
+                                     initargs=(scene, physics)) as ex:
                 futs = {
                     ex.submit(_run_shard, str(out / shard_name(s)), chunk, cells,
                               meta | {"shard": s, "jobs": [j[0] for j in chunk]}): s
