@@ -12,3 +12,8 @@ disturbances:
   turn_gain: 0.0      # no disturbance is computed from a lattice feature
   accel_gain: 0.0
   loc_latency: 0.1    # [s] age of the camera tracker's position fix
+  # The one difficulty knob, set once on the two viewpoint paths (100 trials each,
+  # seeds 0-99): 1.0 -> green 0.08, red 0.57 (60 trials); 1.2 -> 0.13, 0.74; 1.3 -> 0.12,
+  # 0.81; 1.5 -> 0.35, 0.97 (60). No level puts both in the paper's 20-80%: green reaches
+  # 0.2 only where red is above 0.9. 1.25 keeps red in range and green as near it as that allows.
+  turbulence_level: 1.25
