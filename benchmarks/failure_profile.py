@@ -246,7 +246,7 @@ def main(trials: int = 200, workers: int = 2, viewpoint_trials: int | None = Non
     with get_context("spawn").Pool(workers, initializer=_init, initargs=(cfg,)) as pool:
         reasons = list(tqdm(pool.imap(_fly, jobs, chunksize=max(1, trials // 8)), total=len(jobs),
                             desc="failure profile" + (f" (off: {', '.join(off)})" if off else ""), unit="trial",
-                            disable=quiet))
+                            ))
     out: dict = {}
     first = np.concatenate([[0], np.cumsum(n_of)])
     for i, (fam, lab, path) in enumerate(cases):
