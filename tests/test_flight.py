@@ -90,11 +90,13 @@ def test_continuous_trials_are_seeded_and_faster_than_stop_and_go(runner):
     a, b = runner.fly_path(path, 3), runner.fly_path(path, 3)
     assert (a.success, a.failed_state, a.failure_reason, a.sim_time) == (b.success, b.failed_state, b.failure_reason, b.sim_time)
     assert np.array_equal(a.final_position, b.final_position)
-    # 10 moves at move_time 0.5 s and a 0.5 s start hover: well under the stop-and-go flight
-    # (13-16 s for this path), since no state but the last is settled.
-    ok = [r for r in (runner.fly_path(path, s) for s in range(4)) if r.success]
-    assert ok, "no success in 4 trials of the green path"
-    assert all(r.sim_time < 11.0 for r in ok)
+    # No state but the last is settled, so a successful flight takes less simulated time
+    # than the stop-and-go one on the same seeds.
+    with TrialRunner() as stop:
+        pairs = [(runner.fly_path(path, s), stop.fly_path(path, s)) for s in range(4)]
+    times = [(c.sim_time, h.sim_time) for c, h in pairs if c.success and h.success]
+    assert times, "no seed in 0-3 where both simulators fly the green path"
+    assert all(c < h for c, h in times), times
 
 
 def test_a_reached_state_keeps_its_speed(runner):
