@@ -120,3 +120,28 @@ def test_tether_contact_is_an_attribution_of_the_physical_state(runner):
     sim.tether_error = np.array([0.0, 0.3, 0.0])
     assert sim._tether_bound(snagged=False, touching=True)
     assert not sim._tether_bound(snagged=False, touching=False)
+
+
+def test_env_on_the_continuous_simulator_carries_velocity_and_is_seeded():
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+
+    cfg = load_config(overlay=OVERLAY)
+    moves = [tuple(m) for m in gym.make("TetheredStair-v0", config=cfg).unwrapped.moves.tolist()]
+    a = moves.index((1, 0, 0))  # the first legs of the green path: +x, level
+
+    def run():
+        env = gym.make("TetheredStair-v0", config=cfg)
+        obs, _ = env.reset(seed=5)
+        out = [obs]
+        for _ in range(2):
+            obs, _, term, _, info = env.step(a)
+            out.append(obs)
+            assert not term, info
+        env.close()
+        return np.array(out)
+
+    o1, o2 = run(), run()
+    assert np.array_equal(o1, o2)
+    assert np.linalg.norm(o1[1, 3:6]) > 0.2  # still moving after a step that was not the goal
