@@ -381,7 +381,7 @@ class LearnedRisk(nn.Module):
         The file is read with ``torch.load(weights_only=True)``: it can hold only tensors
         and plain data, so loading it never runs code (a pickle that would is refused as
         corrupt). Before the module is built, every field is checked: ``format`` one of
-        :data:`READ_FORMATS`, ``feature_names`` a non-empty list of distinct known feature
+        :data:`risk.model_file.READ_FORMATS`, ``feature_names`` a non-empty list of distinct known feature
         names, ``hidden`` a positive int (not a bool), ``interaction`` a bool, ``config`` a
         dict of plain JSON-like data, ``state_dict`` a dict of finite floating-point tensors
         of the module's names and shapes, with ``std > 0``.
