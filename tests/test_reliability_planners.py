@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 import pytest
+from test_planners import Mud as _Mud  # noqa: E402  (tests/ is on sys.path under pytest)
 
 import planners
 import planners._core as core
@@ -59,32 +60,10 @@ class Turns:
         return 0.0 if len(history) < 2 else 0.001
 
 
-class Mud:
-    """Traverse element with the incremental form and no tether: the Python label search."""
-
-    name, category = "mud", "traverse"
-
-    def __init__(self, muddy):
-        self.muddy = muddy
-
-    def _r(self, cell, collected):
-        return 0.02 + 0.1 * min(collected, 3) if cell in self.muddy else 0.01
-
-    def __call__(self, history):
-        h = [tuple(int(v) for v in s) for s in np.asarray(history)]
-        return self._r(h[-1], sum(c in self.muddy for c in h[:-1]))
-
-    def initial(self, cell):
-        return (tuple(int(v) for v in cell), 0)
-
-    def advance(self, state, cell):
-        return (tuple(int(v) for v in cell), state[1] + (state[0] in self.muddy))
-
-    def value(self, state):
-        return self._r(*state)
-
-    def key(self, state):
-        return state[1]
+def Mud(muddy):
+    """The traverse element "mud" of test_planners (incremental form, no tether: the Python
+    label search), at the rates these tests were written with."""
+    return _Mud(muddy, base=0.01, mud=0.02, per_mud=0.1)
 
 
 @pytest.fixture(scope="module")
