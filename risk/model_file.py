@@ -176,7 +176,7 @@ def _check_shapes(state: Mapping[str, torch.Tensor], want: Mapping[str, torch.Te
 
 def _load_error(e: Exception) -> str:
     """A short reason from a torch.load failure. A weights-only refusal's message starts with
-    advice to load with weights_only=False, which is exactly what must not be done: keep
+    advice to retry with the safe loader switched off, which is exactly what must not be done: keep
     only its paragraph naming what was refused."""
     parts = [p.strip() for p in _ANSI.sub("", str(e)).split("\n\n") if p.strip()]
     if len(parts) > 1 and parts[0].startswith("Weights only load failed"):
