@@ -9,7 +9,7 @@ target (with localisation noise alone, the 180-degree reversal and the sqrt3-cel
 near obstacles each fail more often than the straight face line from the same start,
 CIs not overlapping).
 
-    python benchmarks/ablation.py [--trials 200] [--workers 2] [--physics configs/physics_continuous.yaml]
+    python benchmarks/ablation.py [--trials 200] [--workers 2] [--physics OVERLAY]
         [--only near_obstacle turn action_length ...] [--out runs/ablation]
 """
 
@@ -26,7 +26,7 @@ import failure_profile as fp  # noqa: E402
 
 from training.atomic import prepare_out, write_text  # noqa: E402
 
-DEFAULT_PHYSICS = "configs/physics_continuous.yaml"
+DEFAULT_PHYSICS = None
 
 
 def settings() -> dict[str, tuple[str, ...]]:
@@ -54,7 +54,7 @@ def target(profile: dict) -> dict:
     }
 
 
-def main(trials: int = 200, workers: int = 2, physics: str = DEFAULT_PHYSICS, only=None, out: str | None = None) -> dict:
+def main(trials: int = 200, workers: int = 2, physics: str | None = DEFAULT_PHYSICS, only=None, out: str | None = None) -> dict:
     if trials < 1:
         raise ValueError(f"--trials must be >= 1, got {trials}")
     res: dict = {"trials": trials, "physics": physics, "settings": {}}
@@ -72,7 +72,7 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=200)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--physics", default=DEFAULT_PHYSICS)
+    ap.add_argument("--physics", default=DEFAULT_PHYSICS, help="simulator overlay merged over the scene file")
     ap.add_argument("--only", nargs="*", default=None, help="families to fly (default all)")
     ap.add_argument("--out", default=None, help="also write ablation.json here")
     a = ap.parse_args()

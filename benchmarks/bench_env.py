@@ -1,7 +1,5 @@
 """Throughput of the TetheredStair simulator; last line: JSON with physics_steps_per_s,
-realtime_factor, trials_per_s (10-state path, full scene, tether on) and env_steps_per_s;
-``*_continuous``: the same path and seeds on the continuous-flight simulator
-(``configs/physics_continuous.yaml``), measured in the same run, so the two compare.
+realtime_factor, trials_per_s (10-state path, full scene, tether on) and env_steps_per_s.
 
     python benchmarks/bench_env.py [--trials 20] [--env-steps 60]
 """
@@ -11,19 +9,14 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
 import envs  # noqa: F401  (registers TetheredStair-v0)
-from envs.config import load_config
 from envs.trial import TrialRunner
 
 PATH10 = [(2, 8, 18), (3, 8, 18), (4, 8, 18), (5, 8, 18), (6, 8, 18), (7, 8, 18), (8, 8, 18), (9, 8, 18), (10, 8, 18), (11, 8, 18)]
-
-
-CONTINUOUS = "configs/physics_continuous.yaml"
 
 
 def _trials(cfg, trials: int) -> tuple[float, float, float]:
@@ -43,7 +36,6 @@ def _trials(cfg, trials: int) -> tuple[float, float, float]:
 
 def main(trials: int = 20, env_steps: int = 60) -> dict:
     steps, sim_time, wall = _trials(None, trials)
-    c_steps, c_sim, c_wall = _trials(load_config(overlay=Path(__file__).resolve().parents[1] / CONTINUOUS), trials)
     env = gym.make("TetheredStair-v0")
     env.reset(seed=0)
     n = 0
@@ -63,9 +55,6 @@ def main(trials: int = 20, env_steps: int = 60) -> dict:
         "env_steps_per_s": round(env_steps / env_wall, 2),
         "trials": trials,
         "mean_trial_sim_time_s": round(sim_time / trials, 2),
-        "trials_per_s_continuous": round(trials / c_wall, 3),
-        "physics_steps_per_s_continuous": round(c_steps / c_wall, 1),
-        "mean_trial_sim_time_s_continuous": round(c_sim / trials, 2),
     }
     return out
 

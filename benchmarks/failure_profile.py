@@ -10,7 +10,7 @@ for the first start cell (in index order) where the whole path is free and match
 scene change moves the paths with it. Last line: JSON with the rates.
 
     python benchmarks/failure_profile.py [--trials 200] [--workers 2] [--viewpoint-trials N]
-        [--physics configs/physics_continuous.yaml] [--off turbulence snags ...]
+        [--physics OVERLAY] [--off turbulence snags ...]
 
 ``--physics`` merges a simulator overlay over the scene file; ``--off`` switches stochastic
 channels off (:data:`CHANNELS`), as ``benchmarks/ablation.py`` does in turn.
@@ -272,7 +272,7 @@ if __name__ == "__main__":
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--viewpoint-trials", type=int, default=None,
                     help="trials per reference path (default --trials; 0 leaves them out)")
-    ap.add_argument("--physics", default=None, help="simulator overlay, e.g. configs/physics_continuous.yaml")
+    ap.add_argument("--physics", default=None, help="simulator overlay merged over the scene file")
     ap.add_argument("--off", nargs="*", default=(), help=f"channels switched off: {sorted(CHANNELS)}")
     ap.add_argument("--only", nargs="*", default=None, help="families to fly (default all)")
     a = ap.parse_args()

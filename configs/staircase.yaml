@@ -59,26 +59,6 @@ scene:
   start: [0.625, 2.125, 4.625]  # UAV initial position (above the robot)
   goal: green                   # default goal: a viewpoint name or [x, y, z]
 
-# Tether: the spool keeps the cable nearly taut (the paper's taut-tether model); the brake
-# limits its pull. Disturbance magnitudes (physical reasoning: envs/disturbances.py), tuned
-# with benchmarks/failure_profile.py so that every risk factor raises the failure rate.
-tether:
-  slack: 1.0
-  slack_extra: 0.05
-  spool_tension: 1.0
-controller:
-  integral_limit: 1.0        # [m s]: integral can hold ~2 N of steady tether pull
-disturbances:
-  turbulence_base: 0.015     # fraction of weight, free air
-  turbulence_wall: 0.20      # fraction of weight at zero clearance, decays over wall_scale
-  turbulence_gap: 0.25
-  turn_gain: 0.25            # mean wake pulse after a reversal, x sin(theta/2)
-  accel_gain: 0.25           # mean wake pulse per cell of move length beyond one
-  loc_noise_vis: 0.12        # [m] extra localisation noise std when fully occluded
-  rail_clutter: 0.15         # [m] railings occlude the tracker within the UAV radius
-  loc_noise_range: 0.01      # [m] per m of tether paid out
-  tether_bias: 0.04          # [m] RMS per tether link touching an obstacle
-  tether_sway: 0.022         # fraction of weight per m paid out
-  snag_rate: 0.07            # [1/s] per touching link
-failure:
-  contact_time: 12.0         # [s] of unbroken tether contact loses localisation
+# Physics (sim, uav, controller, tether, disturbances, failure): the defaults of
+# envs.config, each with its units and reasoning in its docstring and gathered in
+# docs/simulator.md. A scene file may override any of them; this one does not.

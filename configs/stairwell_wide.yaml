@@ -1,11 +1,9 @@
 # A second confined space for transfer tests (benchmarks/transfer.py): a longer, taller
 # switchback stairwell with a narrow (1 m) open well. Same schema as configs/staircase.yaml.
 #
-# ONLY name, grid and scene differ from configs/staircase.yaml. Every other section (sim,
-# uav, controller, tether, disturbances, failure) MUST equal staircase.yaml's: a section is
-# set here exactly when staircase.yaml sets it, with the same keys and values.
-# tests/test_transfer.py checks that the resolved sections are equal; when staircase.yaml's
-# physics change, copy the change here.
+# ONLY name, grid and scene differ from configs/staircase.yaml: both take their physics
+# from the defaults of envs.config. tests/test_transfer.py checks that the resolved physics
+# sections are equal.
 name: stairwell_wide
 
 # 18 x 14 x 32 cells.
@@ -68,24 +66,6 @@ scene:
   start: [3.875, 1.875, 3.375]   # UAV initial position (above the robot)
   goal: well                     # default goal: a viewpoint name or [x, y, z]
 
-# Not scene settings: copied from configs/staircase.yaml, keep equal (see the top).
-tether:
-  slack: 1.0
-  slack_extra: 0.05
-  spool_tension: 1.0
-controller:
-  integral_limit: 1.0
-disturbances:
-  turbulence_base: 0.015
-  turbulence_wall: 0.20
-  turbulence_gap: 0.25
-  turn_gain: 0.25
-  accel_gain: 0.25
-  loc_noise_vis: 0.12
-  rail_clutter: 0.15
-  loc_noise_range: 0.01
-  tether_bias: 0.04
-  tether_sway: 0.022
-  snag_rate: 0.07
-failure:
-  contact_time: 12.0
+# Physics (sim, uav, controller, tether, disturbances, failure): the defaults of
+# envs.config, each with its units and reasoning in its docstring and gathered in
+# docs/simulator.md. A scene file may override any of them; this one does not.

@@ -162,35 +162,26 @@ class SimConfig:
     """Physics rate [Hz] (pybullet time step 1/physics_hz)."""
     control_hz: int = 48
     """Controller rate [Hz]; must divide physics_hz."""
-    cruise_speed: float = 0.6
-    """Speed [m/s] of the reference point along a move."""
     reach_tolerance: float = 0.12
-    """A state is finished when the UAV is within this distance [m] of its centre ..."""
+    """The last state is finished when the UAV is within this distance [m] of its centre ..."""
     settle_speed: float = 0.35
     """... and slower than this [m/s] (paper Sec. III.A: 'within an acceptable tolerance')."""
     start_hold: float = 0.5
     """Time [s] hovering at s_0 before the first move (finishing state 0)."""
     move_timeout: float = 4.0
-    """A move not finished after this time [s] is a 'stuck' failure."""
+    """A state not reached ``move_time`` + this [s] after its move began is a 'stuck' failure."""
     solver_iterations: int = 30
     """pybullet constraint solver iterations."""
-    flight: str = "stop"
-    """How a path is flown. ``"stop"`` (the simulator up to issue 17, kept until every
-    number is re-measured on the new one): each move a minimum-jerk hop at
-    ``cruise_speed`` ending at rest, the turn/length wake pulse of ``disturbances``, and
-    the snag / contact timers of ``failure``. ``"continuous"``: one trajectory through the
-    cell centres, ``move_time`` per move, a state reached when the UAV passes within
-    ``acceptance_radius``; no pulse, no timers (see :mod:`envs.flight`)."""
     move_time: float = 0.5
-    """Continuous flight: time [s] the reference takes for every lattice move, whatever its
+    """Time [s] the reference takes for every lattice move, whatever its
     length (a lattice planner's timing: a face move of 0.25 m at 0.5 m/s, a 3-D diagonal at
     0.87 m/s, indoor speeds of a small quadrotor)."""
     acceptance_radius: float = 0.1
-    """Continuous flight: a state counts as reached when the estimated position passes
+    """A state counts as reached when the estimated position passes
     within this distance [m] of its centre (PX4's mission acceptance radius, scaled to the
     0.25 m cells: 0.4 cell, so a reached state is nearer its own centre than any other)."""
     reference_tau: float = 0.1
-    """Continuous flight: time constant [s] with which the reference velocity turns onto a
+    """Time constant [s] with which the reference velocity turns onto a
     new leg (first-order, position pulled back onto the leg at the critically damped rate
     1/(4 tau)). 0.1 s: the setpoint is on the new leg within ~0.3 s, well inside one
     move_time; the position loop's own bandwidth (sqrt(kp) = 2.4 rad/s) is far lower, so
@@ -260,12 +251,15 @@ class TetherConfig:
 
 @dataclass(frozen=True)
 class DisturbanceConfig:
-    turbulence_level: float = 1.0
+    turbulence_level: float = 1.25
     """The one global difficulty knob: a factor on every turbulent force and torque (free
     air, wall, gap, and the gusts' tug on the cable); how gusty the stairwell is
     (ventilation, stack effect, the UAV's own recirculation). Set once so that the good
     viewpoint paths fail in the range the paper saw; every factor's effect is then measured,
-    not set."""
+    not set. The sweep (100 trials per viewpoint path, seeds 0-99): 1.0 -> green 0.08, red
+    0.57 (60 trials); 1.2 -> 0.13, 0.74; 1.3 -> 0.12, 0.81; 1.5 -> 0.35, 0.97 (60). No level
+    puts both in the paper's 20-80%: green reaches 0.2 only where red is above 0.9. 1.25
+    keeps red in range and green as near it as that allows."""
     turbulence_base: float = 0.015
     """Turbulent force std in free air, as a fraction of the UAV weight."""
     turbulence_wall: float = 0.20
@@ -280,12 +274,6 @@ class DisturbanceConfig:
     """Correlation time [s] of the turbulence (Ornstein-Uhlenbeck)."""
     torque_ratio: float = 0.05
     """Turbulent torque std [N m] per unit of turbulent force std [N] (rotor asymmetry)."""
-    turn_gain: float = 0.25
-    """Mean wake transient force (fraction of weight) after a turn of pi rad, scaled by sin(theta/2)."""
-    accel_gain: float = 0.25
-    """Mean wake transient force (fraction of weight) per cell of move length beyond one cell."""
-    transient_tau: float = 0.5
-    """Decay time [s] of turn and acceleration transients."""
     loc_noise_base: float = 0.01
     """Localisation noise std [m] with full visibility."""
     loc_noise_vis: float = 0.12
@@ -296,31 +284,27 @@ class DisturbanceConfig:
     """Extra localisation noise std [m] per metre of paid-out tether (tether-angle estimate)."""
     loc_tau: float = 0.3
     """Correlation time [s] of the localisation error."""
-    loc_latency: float = 0.0
+    loc_latency: float = 0.1
     """Age [s] of the position fix the controller sees (rounded to control steps): the
     ground robot's camera tracker delivers where the UAV was. The velocity estimate stays
-    current (an IMU-aided filter). Continuous flight: 0.1 s (a 30 fps frame, ~30-50 ms of
-    detection and tracking, ~20 ms of radio link to the UAV). 0 in the ``stop`` simulator."""
+    current (an IMU-aided filter). 0.1 s: a 30 fps frame, ~30-50 ms of detection and
+    tracking, ~20 ms of radio link to the UAV."""
     vel_noise: float = 0.05
     """Velocity estimate noise std [m/s]."""
-    tether_bias: float = 0.04
-    """RMS localisation bias [m] per tether link touching an obstacle (tether-angle estimate assumes a straight tether)."""
     tether_pull: float = 0.02
     """Spool tension [N] per metre of paid-out tether (grows with length)."""
     tether_sway: float = 0.022
     """Std of the tether's swaying tug, as a fraction of the UAV weight per metre paid out."""
     snag_rate: float = 0.07
     """Snag hazard [1/s] per link touching an obstacle."""
-    snag_release_rate: float = 0.7
-    """``sim.flight: stop`` only: rate [1/s] at which a snagged link frees itself."""
     snag_hold: float = 2.0
-    """Continuous flight: mean holding force [N] of a snag. A caught link is pinned by a
+    """Mean holding force [N] of a snag. A caught link is pinned by a
     constraint of limited force, drawn per snag from an exponential distribution with this
     mean (the friction of a cable wedged on an edge, mu N, with an unknown normal force).
     2 N: about a fifth of the 1 kg UAV's thrust margin ((2.2 - 1) m g = 11.8 N), so most
     snags can be pulled free and some hold."""
     snag_slip: float = 0.05
-    """Continuous flight: a snag lets go when its link has been dragged this far [m] from
+    """A snag lets go when its link has been dragged this far [m] from
     where it caught (the cable slid off the edge: about two cable diameters)."""
 
 
@@ -332,13 +316,8 @@ class FailureConfig:
     """... or tracking error past this distance [m] from the reference ..."""
     oscillation_time: float = 0.4
     """... for this long [s] is an 'oscillation' failure."""
-    lost_localisation_time: float = 1.0
-    """A snag held this long [s] loses localisation: a 'tether_contact' failure."""
-    contact_time: float = 12.0
-    """Tether touching obstacles continuously this long [s] is also a 'tether_contact' failure
-    (``sim.flight: stop`` only)."""
     bend_error: float = 0.15
-    """Continuous flight: a failure is attributed to ``tether_contact`` when, at that moment,
+    """A failure is attributed to ``tether_contact`` when, at that moment,
     a link is snagged or the cable bent over an edge puts the tether-angle estimate more
     than this [m] off the true position (about the UAV radius)."""
 
@@ -371,6 +350,8 @@ class StairConfig:
         """Copy with dotted-key overrides, e.g. ``cfg.replace(**{"uav.mass": 1.2})``."""
         d = self.to_dict()
         for key, value in overrides.items():
+            if key in REMOVED_KEYS:
+                raise ConfigError(f"config key {key!r} was removed with {REMOVED_KEYS[key]}; delete it")
             node = d
             parts = key.split(".")
             for part in parts[:-1]:
@@ -456,6 +437,18 @@ def coerce(tp: Any, value: Any, key: str, build=None) -> Any:
     return value
 
 
+REMOVED_KEYS: dict[str, str] = {
+    **{k: "the stop-and-go simulator" for k in ("sim.flight", "sim.cruise_speed")},
+    **{k: "the wake pulse computed from the turn angle and the move length"
+       for k in ("disturbances.turn_gain", "disturbances.accel_gain", "disturbances.transient_tau")},
+    "disturbances.tether_bias": "the drawn per-contact localisation bias (the bias now comes from the simulated cable)",
+    "disturbances.snag_release_rate": "the drawn snag release (a snag now lets go by physics: snag_hold, snag_slip)",
+    **{k: "the tether_contact timers (a snag or a contact now fails a flight only through what it does)"
+       for k in ("failure.lost_localisation_time", "failure.contact_time")},
+}
+"""Settings of the simulator before issue 17, refused with what replaced them."""
+
+
 def _build(cls: type, data: Any, prefix: str) -> Any:
     if data is None:
         data = {}
@@ -466,6 +459,8 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
     for k in data:
         if k not in names:
             where = f"{prefix}.{k}" if prefix else k
+            if where in REMOVED_KEYS:
+                raise ConfigError(f"config key {where!r} was removed with {REMOVED_KEYS[where]}; delete it")
             raise ConfigError(f"unknown config key {where!r}; known keys: {sorted(names)}")
     kwargs = {}
     for f in dataclasses.fields(cls):
@@ -490,20 +485,14 @@ def validate(cfg: StairConfig) -> StairConfig:
     s = cfg.sim
     _check(s.physics_hz > 0, "sim.physics_hz", "must be > 0", s.physics_hz)
     _check(s.control_hz > 0 and s.physics_hz % s.control_hz == 0, "sim.control_hz", f"must divide sim.physics_hz={s.physics_hz}", s.control_hz)
-    for k in ("cruise_speed", "reach_tolerance", "settle_speed", "move_timeout"):
+    for k in ("reach_tolerance", "settle_speed", "move_timeout"):
         _check(getattr(s, k) > 0, f"sim.{k}", "must be > 0", getattr(s, k))
     _check(s.start_hold >= 0, "sim.start_hold", "must be >= 0", s.start_hold)
     _check(s.solver_iterations >= 1, "sim.solver_iterations", "must be >= 1", s.solver_iterations)
-    _check(s.flight in ("stop", "continuous"), "sim.flight", "must be 'stop' or 'continuous'", s.flight)
     _check(s.move_time > 0, "sim.move_time", "must be > 0", s.move_time)
     _check(s.reference_tau > 0, "sim.reference_tau", "must be > 0", s.reference_tau)
     _check(0 < s.acceptance_radius <= g.resolution, "sim.acceptance_radius",
            f"must be > 0 and at most one cell (grid.resolution={g.resolution})", s.acceptance_radius)
-    if s.flight == "continuous":
-        for k in ("turn_gain", "accel_gain"):
-            _check(getattr(cfg.disturbances, k) == 0, f"disturbances.{k}",
-                   "must be 0 with sim.flight: continuous (no disturbance is computed from a lattice feature)",
-                   getattr(cfg.disturbances, k))
     u = cfg.uav
     _check(u.mass > 0, "uav.mass", "must be > 0", u.mass)
     _check(all(v > 0 for v in u.inertia), "uav.inertia", "must be positive", u.inertia)
@@ -532,7 +521,7 @@ def validate(cfg: StairConfig) -> StairConfig:
     for f in dataclasses.fields(d):
         v = getattr(d, f.name)
         _check(v >= 0, f"disturbances.{f.name}", "must be >= 0", v)
-    for k in ("wall_scale", "gap_scale", "turbulence_tau", "transient_tau", "loc_tau", "snag_hold", "snag_slip"):
+    for k in ("wall_scale", "gap_scale", "turbulence_tau", "loc_tau", "snag_hold", "snag_slip"):
         _check(getattr(d, k) > 0, f"disturbances.{k}", "must be > 0", getattr(d, k))
     fl = cfg.failure
     for f in dataclasses.fields(fl):
@@ -620,8 +609,8 @@ def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 def load_config(path: str | Path | None = None, overlay: str | Path | None = None, **overrides: Any) -> StairConfig:
     """Load ``path`` (default ``configs/staircase.yaml``), merge the YAML file ``overlay``
-    over it (e.g. ``configs/physics_continuous.yaml``: settings of another simulator on the
-    same scene), and apply dotted-key overrides.
+    over it (e.g. a file that switches a disturbance off for a study, on the same scene), and
+    apply dotted-key overrides.
 
     Raises
     ------

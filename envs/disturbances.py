@@ -15,19 +15,6 @@ Confined-flow turbulence
     std ``m g (base + wall exp(-c / wall_scale) + gap exp(-(w - 2 r) / gap_scale))``,
     ``c`` the surface clearance [m] and ``w`` the narrowest ray-cast free width through
     the UAV [m], plus a proportional torque (uneven inflow across the rotors).
-Transients after sharp turns and long accelerations
-    Reversing direction flies the rotors into their own wake (the descending column of
-    air left behind), and a longer leg keeps the UAV tilted and accelerating for longer:
-    it leaves its settled downwash column, and braking at the end it decelerates into
-    the wake it built (the vortex-ring onset that makes short hops benign). At the start
-    of every move a force pulse of mean magnitude
-    ``m g (turn_gain sin(theta / 2) + accel_gain (l / res - 1))`` is injected, decaying
-    with ``transient_tau``: ``sin(theta / 2)`` is the share of the cruise velocity
-    reversed by a turn of ``theta`` (``|v_2 - v_1| = 2 v sin(theta / 2)``, the momentum
-    the rotors push into the old wake), ``l`` the move length. Direction uniform and
-    magnitude exponential (the phase of the shed vortices when the move starts is random,
-    and now and then a vortex ring hits squarely), so the failure probability grows
-    smoothly with turn angle and move length instead of switching at a threshold.
 Localisation noise
     The UAV is localised by the ground robot's camera (and the tether angle): the error
     is an OU process whose std grows as the UAV is occluded, ``loc_noise_base +
@@ -39,11 +26,11 @@ Localisation noise
     same reason). The std also grows with the span, ``loc_noise_range`` per metre of
     tether paid out (the tether-angle estimate, position = exit angles x paid-out length,
     turns an angle error into a metric error proportional to the length, and the cable
-    sags more over a longer span); while
-    links touch obstacles the estimate carries a bias of RMS ``tether_bias`` per touching
-    link, Gaussian and mostly horizontal, redrawn when the count changes (the
-    tether-angle estimate assumes a straight tether; how wrong it is depends on how the
-    cable bends over the edge). The controller sees the noisy estimate.
+    sags more over a longer span). The fused estimate leans on the tether as far as the
+    camera is occluded, so it carries the bias ``(1 - v) e`` with ``e`` the error of the
+    tether-angle estimate of the *simulated* cable (:meth:`envs.tether.Tether.angle_estimate`:
+    the cable's exit direction at the anchor times the paid-out length, which sag and a
+    bend over an edge make wrong). The controller sees the estimate, ``loc_latency`` old.
 Tether drag, tension and sway
     The chain's own mass and link damping (see :mod:`envs.tether`) grow with its length;
     in addition the spool's tension, ``tether_pull`` per metre paid out, pulls the UAV
@@ -52,8 +39,14 @@ Tether drag, tension and sway
     period and larger amplitude, so the tug it passes to the UAV is an OU force (time
     constant ``turbulence_tau``) of std ``m g tether_sway L`` for ``L`` metres paid out.
 Snagging
-    Each link touching an obstacle catches (is pinned) at hazard ``snag_rate`` and frees
-    itself at ``snag_release_rate``.
+    Each link touching an obstacle catches (is pinned) at hazard ``snag_rate``, held by a
+    constraint of limited force (exponential, mean ``snag_hold``); it lets go when the pull
+    drags the link ``snag_slip`` off its pin (:meth:`envs.tether.Tether.slipped`). What a
+    snag does to the flight is physics: the pinned cable pulls the UAV through the chain.
+
+No disturbance takes a lattice feature (turn angle, move length in cells, a contact count
+from :mod:`risk`) as input; the flight's own dynamics make sharp turns and fast moves hard
+(:mod:`envs.flight`).
 """
 
 from __future__ import annotations
@@ -89,41 +82,23 @@ class Disturbances:
     Parameters
     ----------
     cfg : DisturbanceConfig
-    mass, radius, resolution : float
-        UAV mass [kg], radius [m] and grid resolution [m] (move length unit).
+    mass, radius : float
+        UAV mass [kg] and radius [m].
     rng : numpy.random.Generator
     """
 
-    def __init__(self, cfg: DisturbanceConfig, mass: float, radius: float, resolution: float, rng: np.random.Generator):
+    def __init__(self, cfg: DisturbanceConfig, mass: float, radius: float, rng: np.random.Generator):
         self.cfg = cfg
         self.mg = mass * GRAVITY
         self.radius = radius
-        self.res = resolution
         self.rng = rng
         self.turb = np.zeros(3)
         self.sway = np.zeros(3)
         self.turb_t = np.zeros(3)
         self.loc = np.zeros(3)
-        self.transient = np.zeros(3)
         self.bias = np.zeros(3)
-        self._bias_contacts = 0
 
-    def start_move(self, prev_move: np.ndarray | None, move: np.ndarray) -> float:
-        """Inject the turn / acceleration transient of a new move; returns its magnitude [N]."""
-        c = self.cfg
-        move = np.asarray(move, float)
-        length = float(np.linalg.norm(move))
-        cos = 1.0
-        if prev_move is not None and np.linalg.norm(prev_move) > 0 and length > 0:
-            pm = np.asarray(prev_move, float)
-            cos = float(np.clip(pm @ move / (np.linalg.norm(pm) * length), -1, 1))
-        mean = self.mg * (c.turn_gain * np.sqrt((1 - cos) / 2) + c.accel_gain * max(0.0, length / self.res - 1.0))
-        d = self.rng.normal(size=3)
-        mag = mean * self.rng.exponential()
-        self.transient = self.transient + mag * d / max(np.linalg.norm(d), 1e-9)
-        return mag
-
-    def step(self, dt: float, clearance: float, gap_width: float, visibility: float, n_contacts: int,
+    def step(self, dt: float, clearance: float, gap_width: float, visibility: float,
              tether_length: float, to_anchor: np.ndarray, tether_error: np.ndarray | None = None) -> DisturbanceSample:
         """Advance all processes by ``dt`` and return the current disturbance.
 
@@ -135,18 +110,15 @@ class Disturbances:
             Narrowest free width [m] through the UAV (ray casts in opposite directions).
         visibility : float
             Share [0, 1] of unobstructed camera rays to the UAV.
-        n_contacts : int
-            Number of tether links touching obstacles.
         tether_length : float
             Paid-out tether [m] (0 without tether).
         to_anchor : (3,) array
             Unit vector from the UAV to the anchor (direction of the spool tension).
         tether_error : (3,) array or None
-            Continuous flight: error [m] of the tether-angle estimate of the simulated cable
+            Error [m] of the tether-angle estimate of the simulated cable
             (:meth:`envs.tether.Tether.angle_estimate` minus the true position). The fused
             estimate leans on the tether as far as the camera is occluded, so its bias is
-            ``(1 - visibility) tether_error``. None (``sim.flight: stop``): the drawn
-            per-contact bias ``tether_bias``.
+            ``(1 - visibility) tether_error``. None: no tether, no bias.
         """
         c = self.cfg
         sigma = self.mg * c.turbulence_level * (
@@ -156,31 +128,18 @@ class Disturbances:
         )
         self.turb = self._ou(self.turb, sigma, c.turbulence_tau, dt)
         self.turb_t = self._ou(self.turb_t, c.torque_ratio * sigma, c.turbulence_tau, dt)
-        self.transient = self.transient * np.exp(-dt / c.transient_tau)
         self.sway = self._ou(self.sway, self.mg * c.turbulence_level * c.tether_sway * tether_length, c.turbulence_tau, dt)
         sig_loc = (c.loc_noise_base + c.loc_noise_vis * (1.0 - min(max(float(visibility), 0.0), 1.0))
                    + c.loc_noise_range * tether_length)
         self.loc = self._ou(self.loc, sig_loc, c.loc_tau, dt)
         if tether_error is not None:
             self.bias = (1.0 - min(max(float(visibility), 0.0), 1.0)) * np.asarray(tether_error, float)
-        elif n_contacts != self._bias_contacts:
-            d = self.rng.normal(size=3) * np.array([1.0, 1.0, 0.3]) / np.sqrt(2.09)
-            self.bias = c.tether_bias * n_contacts * d
-            self._bias_contacts = n_contacts
         vel_err = self.rng.normal(scale=c.vel_noise, size=3)
         pull = c.tether_pull * tether_length * np.asarray(to_anchor, float)
-        return DisturbanceSample(self.turb + self.transient + self.sway + pull, self.turb_t.copy(), self.loc + self.bias, vel_err, sigma)
-
-    def snag_draws(self, touching: list[int], snagged: list[int], dt: float) -> tuple[list[int], list[int]]:
-        """Which touching links catch and which snagged links free themselves this step."""
-        p_snag = 1.0 - np.exp(-self.cfg.snag_rate * dt)
-        p_free = 1.0 - np.exp(-self.cfg.snag_release_rate * dt)
-        new = [link for link in touching if link not in snagged and self.rng.random() < p_snag]
-        freed = [link for link in snagged if self.rng.random() < p_free]
-        return new, freed
+        return DisturbanceSample(self.turb + self.sway + pull, self.turb_t.copy(), self.loc + self.bias, vel_err, sigma)
 
     def snag_starts(self, touching: list[int], snagged, dt: float) -> list[tuple[int, float]]:
-        """Continuous flight: touching links that catch this step (hazard ``snag_rate`` per
+        """Touching links that catch this step (hazard ``snag_rate`` per
         link), each with its holding force [N] (exponential, mean ``snag_hold``). Whether
         a snag then matters is physics: the pinned cable pulls the UAV through the chain
         until the pull drags the link ``snag_slip`` off its pin."""

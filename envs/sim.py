@@ -7,21 +7,15 @@ on its seed. Contacts and ray casts are read once per control step (not per phys
 step): at 48 Hz and < 1 m/s the UAV moves < 2 cm between checks, and the contact
 manifold persists across steps, so no collision is missed.
 
-Two ways to fly a move (``sim.flight``):
-
-``continuous``
-    One trajectory through the cell centres (:class:`envs.flight.LegReference`): every
-    move takes ``move_time``, a state is reached when the estimated position passes within
-    ``acceptance_radius`` of its centre, and the velocity carries over into the next move;
-    only the last state (``fly_to(..., final=True)``) is held until settled (true position
-    within ``reach_tolerance``, slower than ``settle_speed``). Snags pin a link with a
-    limited holding force and let go when the cable slides off; the localisation sees the
-    tether-angle estimate of the simulated cable. Failures: collision, tilt / tracking
-    error, stuck; ``tether_contact`` is an attribution (:meth:`StairSim._attribute`).
-``stop`` (the simulator up to issue 17)
-    A minimum-jerk hop from the current state's centre to the next at ``cruise_speed``
-    peak speed, then a hold until the state is finished (within ``reach_tolerance`` and
-    slower than ``settle_speed``) or a failure.
+How a path is flown: one trajectory through the cell centres
+(:class:`envs.flight.LegReference`). Every move takes ``move_time``, a state is reached
+when the estimated position passes within ``acceptance_radius`` of its centre, and the
+velocity carries over into the next move; only the last state (``fly_to(..., final=True)``)
+is held until settled (true position within ``reach_tolerance``, slower than
+``settle_speed``). Snags pin a link with a limited holding force and let go when the cable
+slides off; the localisation sees the tether-angle estimate of the simulated cable.
+Failures: collision, tilt / tracking error, stuck; ``tether_contact`` is an attribution
+(:meth:`StairSim._tether_bound`). Nothing here reads a turn angle or a move length.
 """
 
 from __future__ import annotations
@@ -129,10 +123,8 @@ class StairSim:
             Tether(cfg.tether, c, self.scene.anchor, self.uav.body, start) if cfg.tether.enabled else None
         )
         self.ctrl = CascadedPID(cfg.controller, cfg.uav, self.dt_ctrl)
-        self.dist = Disturbances(cfg.disturbances, cfg.uav.mass, cfg.uav.radius, cfg.grid.resolution, rng)
-        self.continuous = cfg.sim.flight == "continuous"
-        timeout = cfg.sim.move_timeout + (cfg.sim.move_time if self.continuous else 0.0)
-        self.detector = FailureDetector(cfg.failure, timeout, timers=not self.continuous)
+        self.dist = Disturbances(cfg.disturbances, cfg.uav.mass, cfg.uav.radius, rng)
+        self.detector = FailureDetector(cfg.failure, cfg.sim.move_timeout + cfg.sim.move_time)
         self.ref = LegReference(cfg.sim.move_time, cfg.sim.reference_tau, start)
         self.tether_error = np.zeros(3)
         # The tracker's fixes, oldest first: the controller sees the one loc_latency old.
@@ -141,7 +133,6 @@ class StairSim:
         self.contact_time = 0.0
         self.link_seconds = 0.0
         self.target = start.copy()
-        self.prev_move: np.ndarray | None = None
         self.n_contacts = 0
         self.ranges = np.full(len(RAY_DIRECTIONS), RAY_RANGE)
         self.state = self.uav.state()
@@ -157,35 +148,17 @@ class StairSim:
                 p.stepSimulation(physicsClientId=c)
         self.physics_steps = 0
         self.detector.start_move()
-        return self._hold(start, start, cfg.sim.start_hold, require_finish=False)
+        return self._hover(start, cfg.sim.start_hold)
 
     # -- moves ----------------------------------------------------------------------------------
     def fly_to(self, cell, final: bool = True) -> MoveResult:
         """Fly from the current target state to ``cell`` (any cell, viable or not).
 
-        ``final``: the path ends at ``cell``, so it is held until settled (continuous
-        flight; a ``stop`` flight settles at every state)."""
-        if self.continuous:
-            return self._fly_continuous(cell, final)
-        goal = self.scene.cell_centre(cell)
-        start = self.target.copy()
-        move = goal - start
-        self.dist.start_move(self.prev_move, move)
-        self.prev_move = move
-        self.detector.start_move()
-        t0, c0, l0 = self.time, self.contact_time, self.link_seconds
-        length = float(np.linalg.norm(move))
-        duration = max(1.875 * length / self.cfg.sim.cruise_speed, 0.2)
-        self.target = goal
-        reason = self._follow(start, goal, duration)
-        if reason is None:
-            reason = self._hold(start, goal, self.cfg.sim.move_timeout, require_finish=True)
-        return MoveResult(reason, self.time - t0, self.contact_time - c0, self.link_seconds - l0)
-
-    def _fly_continuous(self, cell, final: bool) -> MoveResult:
+        ``final``: the path ends at ``cell``, so it is held until settled; otherwise the
+        move ends when the estimated position passes within ``acceptance_radius`` of the
+        cell centre, at speed."""
         goal = self.scene.cell_centre(cell)
         self.ref.start_leg(self.target, goal)
-        self.prev_move = goal - self.target
         self.target = goal
         self.detector.start_move()
         t0, c0, l0 = self.time, self.contact_time, self.link_seconds
@@ -207,34 +180,15 @@ class StairSim:
                     break
         return MoveResult(reason, self.time - t0, self.contact_time - c0, self.link_seconds - l0)
 
-    def _follow(self, a: np.ndarray, b: np.ndarray, duration: float) -> str | None:
-        d = b - a
-        n = max(1, int(round(duration / self.dt_ctrl)))
-        for k in range(1, n + 1):
-            s = k / n
-            # Minimum-jerk profile: position, velocity and acceleration feed-forward.
-            pos = 10 * s**3 - 15 * s**4 + 6 * s**5
-            vel = (30 * s**2 - 60 * s**3 + 30 * s**4) / duration
-            acc = (60 * s - 180 * s**2 + 120 * s**3) / duration**2
-            reason = self._control_step(a + pos * d, vel * d, acc * d)
-            if reason is not None:
-                return reason
-        return None
-
-    def _hold(self, a: np.ndarray, b: np.ndarray, limit: float, require_finish: bool) -> str | None:
-        tol, vtol = self.cfg.sim.reach_tolerance, self.cfg.sim.settle_speed
+    def _hover(self, b: np.ndarray, duration: float) -> str | None:
+        """Hold the setpoint at ``b`` for ``duration`` [s] (the hover at s_0)."""
         t = 0.0
-        while True:
+        while t < duration:
             reason = self._control_step(b, np.zeros(3), np.zeros(3))
             if reason is not None:
                 return reason
             t += self.dt_ctrl
-            st = self.state
-            if require_finish:
-                if np.linalg.norm(st.pos - b) < tol and np.linalg.norm(st.vel) < vtol:
-                    return None
-            elif t >= limit:
-                return None
+        return None
 
     # -- one control step ----------------------------------------------------------------------
     def _sense(self, st: UAVState) -> tuple[float, float, float]:
@@ -272,18 +226,11 @@ class StairSim:
                     uav_kinds.add("railing" if other in self.railing_ids else "wall")
         if teth is not None:
             touching = teth.contacts(contacts, self.env_ids)
-            if self.continuous:
-                for link in teth.slipped(self.cfg.disturbances.snag_slip):
-                    teth.release(link)
-                for link, hold in self.dist.snag_starts(touching, teth.snags, self.dt_ctrl):
-                    teth.snag(link, max_force=hold)
-                self.tether_error = teth.angle_estimate() - st.pos
-            else:
-                new, freed = self.dist.snag_draws(touching, list(teth.snags), self.dt_ctrl)
-                for link in freed:
-                    teth.release(link)
-                for link in new:
-                    teth.snag(link)
+            for link in teth.slipped(self.cfg.disturbances.snag_slip):
+                teth.release(link)
+            for link, hold in self.dist.snag_starts(touching, teth.snags, self.dt_ctrl):
+                teth.snag(link, max_force=hold)
+            self.tether_error = teth.angle_estimate() - st.pos
         self.n_contacts = len(touching)
         if touching:
             self.contact_time += self.dt_ctrl
@@ -291,8 +238,8 @@ class StairSim:
         to_anchor = self.scene.anchor - st.pos
         to_anchor /= max(math.sqrt(float(to_anchor @ to_anchor)), 1e-9)
         tl = teth.length if teth is not None else 0.0
-        dist = self.dist.step(self.dt_ctrl, clearance, gap, vis, self.n_contacts, tl, to_anchor,
-                              tether_error=self.tether_error if self.continuous and teth is not None else None)
+        dist = self.dist.step(self.dt_ctrl, clearance, gap, vis, tl, to_anchor,
+                              tether_error=self.tether_error if teth is not None else None)
         self._fixes.append(st.pos)
         self.est_pos = self._fixes[0] + dist.loc_error
         self.est_vel = st.vel + dist.vel_error
@@ -308,13 +255,13 @@ class StairSim:
         dr = st.pos - ref_pos
         track = math.sqrt(float(dr @ dr))
         snagged = bool(teth is not None and teth.snags)
-        reason = self.detector.update(self.dt_ctrl, uav_kinds, st.tilt, track, snagged, bool(touching))
-        if reason is not None and self.continuous and self._tether_bound(snagged, bool(touching)):
+        reason = self.detector.update(self.dt_ctrl, uav_kinds, st.tilt, track)
+        if reason is not None and self._tether_bound(snagged, bool(touching)):
             reason = "tether_contact"
         return reason
 
     def _tether_bound(self, snagged: bool, touching: bool) -> bool:
-        """Attribution of a failure to the tether (continuous flight): at the moment of
+        """Attribution of a failure to the tether: at the moment of
         failure a link is snagged, or the cable touches the scene and is bent over it so
         that the tether-angle estimate is more than ``failure.bend_error`` off the true
         position. Decided from the physical state; it changes the label, not the outcome."""

@@ -99,11 +99,11 @@ class TetheredStairEnv(gym.Env):
 
     ## Version History
 
-    * v0: initial version. A config with ``sim.flight: continuous``
-      (``configs/physics_continuous.yaml``) flies each step as one leg of a continuous
-      trajectory: the step ends when the UAV passes within ``sim.acceptance_radius`` of the
-      cell, still moving (its velocity is in the observation); only a step into the goal
-      cell is held until settled (``docs/simulator.md``).
+    * v0: each step is one leg of a continuous trajectory: the step ends when the UAV
+      passes within ``sim.acceptance_radius`` of the cell, still moving (its velocity is in
+      the observation); only a step into the goal cell is held until settled
+      (``docs/simulator.md``). Before issue 17 every step ended at rest and a wake pulse
+      computed from the turn angle and the move length was injected; that simulator is gone.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 4}

@@ -19,8 +19,7 @@ from envs.trial import TrialRunner
 
 QUIET = {
     "disturbances.turbulence_base": 0.0, "disturbances.turbulence_wall": 0.0, "disturbances.turbulence_gap": 0.0,
-    "disturbances.turn_gain": 0.0, "disturbances.accel_gain": 0.0, "disturbances.loc_noise_base": 0.0,
-    "disturbances.loc_noise_vis": 0.0, "disturbances.vel_noise": 0.0, "disturbances.tether_bias": 0.0,
+    "disturbances.loc_noise_base": 0.0, "disturbances.loc_noise_vis": 0.0, "disturbances.vel_noise": 0.0,
     "disturbances.snag_rate": 0.0, "disturbances.tether_sway": 0.0, "disturbances.loc_noise_range": 0.0,
 }
 
@@ -245,12 +244,17 @@ def test_collision_railing(quiet_runner):
 
 
 def test_oscillation():
-    # Violent wake transients after every reversal in the open middle, far from any surface.
-    r = TrialRunner(load_config(**{**QUIET, "disturbances.turn_gain": 3.0, "failure.max_tracking_error": 0.2}))
+    # Diagonal reversals in the open middle, far from any surface, no disturbance at all: the
+    # setpoint turns back at 0.71 m/s in ~0.3 s, the vehicle (tilt-limited to 5.4 m/s^2)
+    # cannot, and ends more than max_tracking_error off its setpoint for oscillation_time.
+    r = TrialRunner(load_config(**QUIET))
     try:
-        zig = [(7, 8, 19), (8, 8, 19)] * 4
-        reasons = {rec.failure_reason for rec in (r.fly_path(zig, k) for k in range(3))}
-        assert "oscillation" in reasons
+        zig = [(7, 8, 19), (8, 9, 19)] * 4
+        recs = [r.fly_path(zig, k) for k in range(2)]
+        assert [rec.failure_reason for rec in recs] == ["oscillation"] * 2
+        # The same zigzag along a face (0.5 m/s) is within the vehicle's limits.
+        face = [(7, 8, 19), (8, 8, 19)] * 4
+        assert r.fly_path(face, 0).success
     finally:
         r.close()
 
@@ -267,17 +271,24 @@ def test_stuck():
 
 
 def test_tether_contact():
-    # Provoking path, default tether and failure physics, no other disturbances: over the
-    # level-2 railing (the taut tether then rests on its top rail), down the well to the
-    # green viewpoint, then back and forth below the rail. The cable lies on the rail for
-    # longer than failure.contact_time (or snags for lost_localisation_time).
-    r = TrialRunner(load_config(**{k: v for k, v in QUIET.items() if k != "disturbances.snag_rate"}))
+    # Provoking path, no disturbance but snags: over the level-2 railing (the taut tether then
+    # rests on its top rail), down the well to the green viewpoint, then back and forth below
+    # the rail. With the default snags (mean holding force 2 N) the UAV pulls the cable free
+    # and the flight succeeds; a snag that holds far more than the thrust margin (11.8 N) pins
+    # the UAV through the cable, and the failure that follows is labelled tether_contact.
+    calm = {k: v for k, v in QUIET.items() if k != "disturbances.snag_rate"}
+    path = envs.reference_paths(Scene(load_config()))["green"]
+    y = [7, 6, 5, 6, 7, 8, 9, 8, 7, 6, 5, 6, 7, 8]
+    path = path + [(8, v, 10) for v in y]
+    r = TrialRunner(load_config(**calm))
     try:
-        path = envs.reference_paths(r.scene)["green"]
-        y = [7, 6, 5, 6, 7, 8, 9, 8, 7, 6, 5, 6, 7, 8]
-        path = path + [(8, v, 10) for v in y]
         ctx = r.scene.feature_context
         assert risk.path_features(ctx, path)[-len(y) :, 5].min() >= 1  # the taut tether wraps the rail
+        assert all(r.fly_path(path, k).success for k in range(2))
+    finally:
+        r.close()
+    r = TrialRunner(load_config(**calm, **{"disturbances.snag_rate": 5.0, "disturbances.snag_hold": 50.0}))
+    try:
         recs = [r.fly_path(path, k) for k in range(2)]
         assert [rec.failure_reason for rec in recs] == ["tether_contact"] * 2
         assert all(rec.failed_state > 6 for rec in recs)  # only once below the rail

@@ -1,4 +1,4 @@
-"""Continuous flight (sim.flight: continuous): the reference, its settings, and trials on it."""
+"""Continuous flight: the reference, its settings, and trials on it."""
 
 from __future__ import annotations
 
@@ -9,8 +9,6 @@ from envs import reference_paths
 from envs.config import ConfigError, load_config
 from envs.flight import LegReference
 from envs.trial import TrialRunner
-
-OVERLAY = "configs/physics_continuous.yaml"
 
 
 def _fly_legs(ref: LegReference, legs, dt=1 / 48, steps_per_leg=None):
@@ -66,12 +64,23 @@ def test_the_setpoint_parks_at_the_end_of_a_leg():
     "override, key",
     [({"sim.move_time": 0.0}, "sim.move_time"), ({"sim.move_time": -1.0}, "sim.move_time"),
      ({"sim.acceptance_radius": 0.3}, "sim.acceptance_radius"), ({"sim.acceptance_radius": 0.0}, "sim.acceptance_radius"),
-     ({"sim.reference_tau": 0.0}, "sim.reference_tau"), ({"sim.flight": "hop"}, "sim.flight"),
-     ({"disturbances.turn_gain": 0.25}, "disturbances.turn_gain"), ({"disturbances.snag_hold": 0.0}, "disturbances.snag_hold")],
+     ({"sim.reference_tau": 0.0}, "sim.reference_tau"), ({"disturbances.snag_hold": 0.0}, "disturbances.snag_hold")],
 )
-def test_bad_continuous_settings_name_the_key(override, key):
+def test_bad_flight_settings_name_the_key(override, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
-        load_config(overlay=OVERLAY, **override)
+        load_config(**override)
+
+
+@pytest.mark.parametrize("key", ["sim.flight", "sim.cruise_speed", "disturbances.turn_gain", "disturbances.accel_gain",
+                                 "disturbances.tether_bias", "disturbances.snag_release_rate", "failure.contact_time"])
+def test_settings_of_the_old_simulator_are_refused_by_name(key, tmp_path):
+    with pytest.raises(ConfigError, match="'" + key.replace(".", r"\.") + "' was removed"):
+        load_config(**{key: 0.0})
+    section, name = key.split(".")
+    f = tmp_path / "old.yaml"
+    f.write_text(f"{section}:\n  {name}: 0.0\n")
+    with pytest.raises(ConfigError, match="'" + key.replace(".", r"\.") + "' was removed"):
+        load_config(overlay=f)
 
 
 def test_a_missing_overlay_is_named():
@@ -81,22 +90,23 @@ def test_a_missing_overlay_is_named():
 
 @pytest.fixture(scope="module")
 def runner():
-    with TrialRunner(load_config(overlay=OVERLAY)) as r:
+    with TrialRunner() as r:
         yield r
 
 
-def test_continuous_trials_are_seeded_and_faster_than_stop_and_go(runner):
+def test_trials_are_seeded_and_pass_through_their_states(runner):
     path = reference_paths(runner.scene)["green"]
     a, b = runner.fly_path(path, 3), runner.fly_path(path, 3)
     assert (a.success, a.failed_state, a.failure_reason, a.sim_time) == (b.success, b.failed_state, b.failure_reason, b.sim_time)
     assert np.array_equal(a.final_position, b.final_position)
-    # No state but the last is settled, so a successful flight takes less simulated time
-    # than the stop-and-go one on the same seeds.
-    with TrialRunner() as stop:
-        pairs = [(runner.fly_path(path, s), stop.fly_path(path, s)) for s in range(4)]
-    times = [(c.sim_time, h.sim_time) for c, h in pairs if c.success and h.success]
-    assert times, "no seed in 0-3 where both simulators fly the green path"
-    assert all(c < h for c, h in times), times
+    # No state but the last is settled: a move but the last ends about when its carrot
+    # arrives (move_time; later at a turn, and the fix is loc_latency old), at speed.
+    sim = runner.sim
+    assert sim.reset(path[0], np.random.default_rng(3)) is None
+    moves = [sim.fly_to(c, final=False) for c in path[1:-1]]
+    assert all(m.reason is None for m in moves)
+    times = np.array([m.time for m in moves])
+    assert np.median(times) < runner.cfg.sim.move_time + 0.3 and times.max() < 2.0, times
 
 
 def test_a_reached_state_keeps_its_speed(runner):
@@ -122,12 +132,12 @@ def test_tether_contact_is_an_attribution_of_the_physical_state(runner):
     assert not sim._tether_bound(snagged=False, touching=False)
 
 
-def test_env_on_the_continuous_simulator_carries_velocity_and_is_seeded():
+def test_env_carries_velocity_from_step_to_step_and_is_seeded():
     import gymnasium as gym
 
     import envs  # noqa: F401
 
-    cfg = load_config(overlay=OVERLAY)
+    cfg = load_config()
     moves = [tuple(m) for m in gym.make("TetheredStair-v0", config=cfg).unwrapped.moves.tolist()]
     a = moves.index((1, 0, 0))  # the first legs of the green path: +x, level
 

@@ -71,7 +71,7 @@ class CollectConfig:
     """Simulator/scene config (relative to the project root or absolute)."""
     physics: str | None = None
     """Simulator overlay merged over the scene file (``envs.load_config(scene, overlay=)``),
-    e.g. ``configs/physics_continuous.yaml``; None: the scene file's own simulator."""
+    e.g. a file that changes a disturbance for a study; None: the scene file's own simulator."""
     out: str = "runs/trials"
     """Output folder for plan.json and shards (relative to the project root or absolute)."""
     seed: int = 0
