@@ -1,7 +1,7 @@
 """Transfer: does a fitted risk model stay calibrated in a scene it never saw?
 
     python benchmarks/transfer.py [--scene configs/stairwell_wide.yaml] [--model runs/default/model.pt]
-        [--paths 20] [--trials 100] [--workers 0] [--seed 0] [--out runs/transfer]
+        [--paths 20] [--trials 100] [--workers 0] [--seed 0] [--out runs/transfer] [--free-width]
 
 Scores a fitted :class:`risk.learned.LearnedRisk` (``training/fit_risk.py``, fitted in
 ``configs/staircase.yaml``) on held-out paths of another scene. The paths are drawn as the
@@ -20,6 +20,26 @@ the hand-set one, the observed failure rate with its Wilson 95% CI, and whether 
 prediction is inside the CI and within 0.03 of it (``training.evaluate``'s tolerance), with
 the counts of such paths. Prints the result as one JSON line, writes it to
 ``OUT/transfer.json`` and a figure of predicted vs observed risk to ``OUT/transfer.png``.
+
+``--free-width`` also refits the model with a seventh element beyond the paper's six, the
+free width (:func:`risk.features.free_width_field`: the narrowest free width [m] through a
+cell, which the simulator's gap turbulence depends on and no paper feature sees), and
+scores it beside the model on the same held-out paths and trials. The refit uses the
+model's OWN training trials (``collect.out`` of the ``fit_risk.py`` run config stored in the
+model file, checked to be complete and of the model's collection hash), fit_risk's
+train / validation split, hyper-parameters and seed (:func:`training.fit_risk.split_trials`,
+:func:`training.fit_risk.trial_batch`), the free width computed in the training scene (its
+grid under the collection's simulator overlay) and, for the held-out paths, in the new
+scene. The failure reasons whose cause sets the free width joins are
+:data:`TURBULENCE_REASONS` (what confined-flow turbulence does to the UAV). An interaction
+model (``model.interaction``) is refitted WITHOUT its joint head, which ``LearnedRisk``
+builds only over the six paper features in order; the JSON says so, and then also holds
+``control_six``, the six elements refitted the same way, so the free width is compared
+with a model that differs from it in that feature alone. Results under ``free_width``:
+``learned`` (ECE, Brier), ``inside_ci`` / ``within_tolerance`` path counts, ``in_scene`` (ECE,
+Brier on the training scene's held-out eval trials, for the model and the refit), the fit's
+epochs and losses; per path ``predicted_free_width``, ``inside_ci_free_width`` and
+``within_tolerance_free_width``.
 """
 
 from __future__ import annotations
@@ -32,19 +52,26 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import torch
 
 import envs
 import risk
-from risk.learned import LearnedRisk
+from risk.features import free_width_column
+from risk.learned import LearnedRisk, fit_learned_risk
 from training import atomic
 from training import config as C
 from training.collect_trials import fly_paths, plan_paths, resolve, trial_seed
 from training.evaluate import CALIBRATION_TOLERANCE
-from training.fit_risk import FitConfig
+from training.fit_risk import FitConfig, load_plans, split_trials, trial_batch
 from training.metrics import brier, ci_gap, ece, per_path
+from training.shards import PLAN_FILE, ShardPlan, Trials, load_trials
 
 FIT_CONFIG = "configs/fit_risk.yaml"
 CURVES = "configs/risk_curves.yaml"
+FREE_WIDTH = "free_width"
+TURBULENCE_REASONS = ("collision_wall", "collision_railing", "oscillation")
+"""Failure reasons the free width joins the cause sets of: gap turbulence pushes the UAV into
+a surface (a collision) or shakes it past the tilt / tracking limits (oscillation)."""
 
 
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
@@ -58,6 +85,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--workers", type=int, default=0, help="simulator processes (0 = cores)")
     ap.add_argument("--seed", type=int, default=0, help="seeds the paths and the trials")
     ap.add_argument("--out", default="runs/transfer", help="output folder")
+    ap.add_argument("--free-width", action="store_true",
+                    help="also refit the model with a seventh element, the free width, on its own training trials")
     return ap.parse_args(argv)
 
 
@@ -99,17 +128,136 @@ def fly(scene: Path, plans: list[dict], trials: int, seed: int, workers: int, ph
     return np.array([not r.success for r in recs]).reshape(len(plans), trials)
 
 
-def predictions(scene: Path, model: LearnedRisk, plans: list[dict]) -> dict[str, np.ndarray]:
-    """Predicted path risk (Eq. 3) per path: learned model and hand-set curves."""
-    ctx = envs.Scene(envs.load_config(scene)).feature_context
+def scene_context(scene: str | Path, physics: str | None = None) -> risk.FeatureContext:
+    """The FeatureContext of a scene file under the simulator overlay ``physics`` (the
+    overlay may change the UAV or cable radius, and so the grids the features read)."""
+    overlay = None if physics is None else resolve(str(physics))
+    return envs.Scene(envs.load_config(resolve(str(scene)), overlay=overlay)).feature_context
+
+
+def model_rows(names: tuple[str, ...], ctx: risk.FeatureContext):
+    """``(features, cells) -> rows`` of a model's input columns ``names``: the columns of the
+    paper's six (``features``, (n, 6), columns FEATURE_NAMES) it uses, then the free width in
+    ``ctx`` at ``cells`` if it is one of ``names`` (last)."""
+    extra = names[-1:] == (FREE_WIDTH,)
+    cols = [risk.FEATURE_NAMES.index(n) for n in (names[:-1] if extra else names)]
+
+    def rows(features: np.ndarray, cells) -> np.ndarray:
+        f = np.asarray(features)[:, cols]
+        return np.column_stack([f, free_width_column(ctx, cells)]) if extra else f
+
+    return rows
+
+
+def predictions(ctx: risk.FeatureContext, model: LearnedRisk, plans: list[dict],
+                refits: dict[str, LearnedRisk] | None = None) -> dict[str, np.ndarray]:
+    """Predicted path risk (Eq. 3) per path: learned model, hand-set curves and each of
+    ``refits`` (by its key)."""
     hand = risk.paper_elements(ctx, risk.load_curves(resolve(CURVES)))
-    cols = [risk.FEATURE_NAMES.index(n) for n in model.feature_names]
-    learned, default = [], []
+    models = {"learned": model} | (refits or {})
+    rows = {k: model_rows(m.feature_names, ctx) for k, m in models.items()}
+    out: dict[str, list] = {k: [] for k in (*models, "default_curves")}
     for p in plans:
         feats = risk.path_features(ctx, p["cells"])
-        learned.append(risk.path_risk(model.risk(feats[:, cols])))
-        default.append(risk.path_risk(risk.risk_table(p["cells"], hand)))
-    return {"learned": np.array(learned), "default_curves": np.array(default)}
+        for k, m in models.items():
+            out[k].append(risk.path_risk(m.risk(rows[k](feats, p["cells"]))))
+        out["default_curves"].append(risk.path_risk(risk.risk_table(p["cells"], hand)))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+# -- the free-width refit ------------------------------------------------------------------------
+def fit_config(model: LearnedRisk, model_path: Path) -> FitConfig:
+    """The ``fit_risk.py`` run config stored in the model file (``config["run"]``)."""
+    run = model.config.get("run")
+    if not isinstance(run, dict) or not isinstance(run.get("collect"), dict):
+        raise ValueError(f"--free-width: model file {model_path} holds no fit_risk.py run config (config['run']), "
+                         "so its training trials are unknown; refit it with python training/fit_risk.py")
+    return C.load(FitConfig, None, run)
+
+
+def training_trials(cfg: FitConfig, model: LearnedRisk, model_path: Path) -> tuple[Trials, dict[int, dict]]:
+    """The model's own training trials (all shards of ``collect.out``) and their plan.
+
+    Raises ValueError naming the folder and the command that makes it when it is missing or
+    incomplete, and (:class:`training.shards.ShardError`) naming a shard that is not of the
+    model's collection (another collection hash) or not of the folder's plan."""
+    folder = resolve(cfg.collect.out)
+    make = "make them with `python training/fit_risk.py" + (
+        "`" if cfg.name == "default" else f" --config <the config of run {cfg.name!r}>`") + " (it resumes a partial one)"
+    plan = ShardPlan.load(folder)
+    if plan is None:
+        raise ValueError(f"--free-width: the training trials of {model_path} (collect.out = {folder}) are missing, "
+                         f"no {PLAN_FILE} there: {make}")
+    have = len(list(folder.glob("shard_*.npz")))
+    if have < len(plan):
+        raise ValueError(f"--free-width: the training trials in {folder} are incomplete ({have} of {len(plan)} "
+                         f"shards): {make}")
+    h = model.config.get("scene_config_hash")
+    trials, _ = load_trials(folder, expect={"collect_hash": h} if h is not None else None)
+    return trials, load_plans(folder)
+
+
+def cause_sets(causes: dict[str, list[str]], names: tuple[str, ...]) -> dict[str, list[str]]:
+    """The run's cause sets (failure reason -> element names) for a model of heads ``names``:
+    restricted to ``names``, and with the free width, if it is one of them, added to the sets
+    of :data:`TURBULENCE_REASONS`. A set left empty is dropped: that reason then points to
+    any element (the paper's generic term)."""
+    out = {}
+    for reason, els in causes.items():
+        els = [e for e in els if e in names and e != FREE_WIDTH]
+        els += [FREE_WIDTH] if FREE_WIDTH in names and reason in TURBULENCE_REASONS else []
+        if els:
+            out[reason] = els
+    return out
+
+
+def refit(model: LearnedRisk, model_path: Path) -> dict:
+    """Refit the model's kind on its own training trials with the free width as a seventh
+    column (and, for an interaction model, the six without the joint head as the control).
+
+    Returns ``{"models": {key: LearnedRisk}, "info": {...}}``, keys ``free_width`` and, for
+    an interaction model, ``control_six``. ``info`` is what the JSON reports of the fits:
+    feature names, interaction, note, trials folder, trial counts, cause sets, ``fit``
+    (epochs, losses; ``control_six.fit`` for the control) and ``in_scene``: ECE / Brier on
+    the training scene's held-out eval trials of the model and of each refit."""
+    cfg = fit_config(model, model_path)
+    trials, plans = training_trials(cfg, model, model_path)
+    ctx = scene_context(cfg.collect.scene, cfg.collect.physics)
+    masks = split_trials(trials, plans, cfg.seed, cfg.model.val_fraction)
+    six = tuple(model.feature_names)
+    sets = {FREE_WIDTH: six + (FREE_WIDTH,)} | ({"control_six": six} if model.interaction else {})
+    m = cfg.model
+    info: dict = {"feature_names": list(sets[FREE_WIDTH]), "interaction": False,
+                  "trials_folder": str(resolve(cfg.collect.out)),
+                  "trials": {k: int(v.sum()) for k, v in zip(("train", "val", "eval"), masks)},
+                  "causes": cause_sets(cfg.causes, sets[FREE_WIDTH])}
+    if model.interaction:
+        info["note"] = ("the model has the interaction element; LearnedRisk builds its joint head only over the "
+                        "six paper features, so the free-width model is refitted without it, and control_six is "
+                        "the six refitted the same way (no joint head)")
+    own = trial_batch(trials.select(masks[2]), cause_sets(cfg.causes, six), six, model_rows(six, ctx))
+    with torch.no_grad():
+        info["in_scene"] = {"model": _ece_brier(model.path_risk(own).numpy(), own)}
+    models = {}
+    for key, names in sets.items():
+        causes = cause_sets(cfg.causes, names)
+        tb, vb, eb = (trial_batch(trials.select(k), causes, names, model_rows(names, ctx)) for k in masks)
+        fit = fit_learned_risk(tb, vb, feature_names=names, hidden=m.hidden, lr=m.lr, max_epochs=m.max_epochs,
+                               patience=m.patience, batch_size=m.batch_size, seed=cfg.seed, interaction=False)
+        models[key] = fit.model
+        with torch.no_grad():
+            info["in_scene"][key] = _ece_brier(fit.model.path_risk(eb).numpy(), eb)
+        stats = {"epochs": fit.epochs, "train_nll": fit.train_nll, "val_nll": fit.val_nll}
+        if key == FREE_WIDTH:
+            info["fit"] = stats
+        else:
+            info[key] = {"fit": stats}
+    return {"models": models, "info": info}
+
+
+def _ece_brier(pred: np.ndarray, batch) -> dict[str, float]:
+    y = batch.failed.numpy().astype(float)
+    return {"ece": ece(pred, y), "brier": brier(pred, y)}
 
 
 def score(pred: dict[str, np.ndarray], failed: np.ndarray) -> dict[str, dict]:
@@ -120,24 +268,61 @@ def score(pred: dict[str, np.ndarray], failed: np.ndarray) -> dict[str, dict]:
     return {k: {"ece": ece(v, y), "brier": brier(v, y)} for k, v in per_trial.items()}
 
 
-def path_rows(plans: list[dict], pred: dict[str, np.ndarray], failed: np.ndarray) -> list[dict]:
-    """Per path: predictions, observed failure rate, Wilson 95% CI, inside / within tolerance."""
+def ci_checks(predicted: np.ndarray, failed: np.ndarray) -> list[dict]:
+    """Per path (row of ``failed``, (paths, trials)): :func:`training.metrics.per_path`'s
+    stats of ``predicted`` (one path risk per path) and whether it is inside the observed
+    failure rate's Wilson 95% CI and within ``CALIBRATION_TOLERANCE`` of it."""
     n, t = failed.shape
-    stats = per_path(np.repeat(np.arange(n), t), np.repeat(pred["learned"], t), failed.ravel())
-    rows = []
-    for i, p in enumerate(plans):
+    stats = per_path(np.repeat(np.arange(n), t), np.repeat(predicted, t), failed.ravel())
+    out = []
+    for i in range(n):
         s = stats[i]
         gap = ci_gap(s["predicted"], (s["ci_low"], s["ci_high"]))
-        rows.append({"path_id": p["path_id"], "family": p["family"], "states": len(p["cells"]),
-                     "predicted": s["predicted"], "predicted_default_curves": float(pred["default_curves"][i]),
-                     "trials": s["trials"], "failures": s["failures"], "observed": s["observed"],
-                     "ci": [s["ci_low"], s["ci_high"]], "inside_ci": gap == 0.0,
-                     "within_tolerance": abs(gap) <= CALIBRATION_TOLERANCE})
+        out.append(s | {"inside_ci": gap == 0.0, "within_tolerance": abs(gap) <= CALIBRATION_TOLERANCE})
+    return out
+
+
+def path_rows(plans: list[dict], pred: dict[str, np.ndarray], failed: np.ndarray) -> list[dict]:
+    """Per path: predictions, observed failure rate, Wilson 95% CI, inside / within tolerance;
+    with a ``free_width`` prediction also its own inside / within tolerance."""
+    rows = []
+    fw = ci_checks(pred[FREE_WIDTH], failed) if FREE_WIDTH in pred else None
+    for i, (p, s) in enumerate(zip(plans, ci_checks(pred["learned"], failed))):
+        row = {"path_id": p["path_id"], "family": p["family"], "states": len(p["cells"]),
+               "predicted": s["predicted"], "predicted_default_curves": float(pred["default_curves"][i]),
+               "trials": s["trials"], "failures": s["failures"], "observed": s["observed"],
+               "ci": [s["ci_low"], s["ci_high"]], "inside_ci": s["inside_ci"],
+               "within_tolerance": s["within_tolerance"]}
+        if fw is not None:
+            row |= {"predicted_free_width": fw[i]["predicted"], "inside_ci_free_width": fw[i]["inside_ci"],
+                    "within_tolerance_free_width": fw[i]["within_tolerance"]}
+        rows.append(row)
     return rows
 
 
+def calibration(predicted: np.ndarray, failed: np.ndarray) -> dict:
+    """``learned``: ECE and Brier of one path risk per path over the pooled trials of
+    ``failed`` (paths, trials); ``inside_ci`` / ``within_tolerance``: path counts."""
+    y = failed.ravel().astype(float)
+    per_trial = np.repeat(predicted, failed.shape[1])
+    checks = ci_checks(predicted, failed)
+    return {"learned": {"ece": ece(per_trial, y), "brier": brier(per_trial, y)},
+            "inside_ci": sum(c["inside_ci"] for c in checks),
+            "within_tolerance": sum(c["within_tolerance"] for c in checks)}
+
+
+def free_width_result(pred: dict[str, np.ndarray], failed: np.ndarray, info: dict) -> dict:
+    """The ``free_width`` entry of the JSON: the refits' ``info`` with the :func:`calibration`
+    of the free-width model (and under ``control_six`` that of the control, if fitted)."""
+    out = info | calibration(pred[FREE_WIDTH], failed)
+    if "control_six" in pred:
+        out["control_six"] = info["control_six"] | calibration(pred["control_six"], failed)
+    return out
+
+
 def figure(path: Path, rows: list[dict], title: str) -> None:
-    """Predicted vs observed failure rate per path, Wilson 95% CIs, both predictors."""
+    """Predicted vs observed failure rate per path, Wilson 95% CIs, per predictor (with the
+    free-width refit when the rows have it)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -147,7 +332,10 @@ def figure(path: Path, rows: list[dict], title: str) -> None:
     ci = np.array([r["ci"] for r in rows])
     fig, ax = plt.subplots(figsize=(5, 5))
     ax.plot([0, 1], [0, 1], "k--", lw=1, label="perfect calibration")
-    for key, fmt, label in (("predicted", "o", "learned r_k"), ("predicted_default_curves", "x", "hand-set curves")):
+    series = [("predicted", "o", "learned r_k"), ("predicted_default_curves", "x", "hand-set curves")]
+    if rows and "predicted_free_width" in rows[0]:
+        series.append(("predicted_free_width", "s", "learned r_k + free width"))
+    for key, fmt, label in series:
         ax.errorbar([r[key] for r in rows], o, yerr=[o - ci[:, 0], ci[:, 1] - o], fmt=fmt, ms=4, capsize=2,
                     label=f"{label} (95% CI)")
     ax.set(xlim=(0, 1), ylim=(0, 1), xlabel="predicted path risk (Eq. 3)", ylabel="observed failure rate", title=title)
@@ -162,18 +350,23 @@ def main(argv: list[str] | None = None) -> dict:
     """Run the benchmark; returns the result (also printed and written to --out)."""
     a = parse(argv)
     scene, model = check_args(a)
+    model_path = resolve(a.model)
+    fits = refit(model, model_path) if a.free_width else None  # before flying: a missing folder fails fast
     out = atomic.prepare_out(resolve(a.out))
     plans = held_out_paths(scene, a.paths, a.seed)
     physics = a.physics if a.physics is not None else model.config.get("run", {}).get("collect", {}).get("physics")
     failed = fly(scene, plans, a.trials, a.seed, a.workers, physics)
-    pred = predictions(scene, model, plans)
+    pred = predictions(scene_context(scene, physics), model, plans, fits["models"] if fits else None)
     rows = path_rows(plans, pred, failed)
-    result = {"scene": str(scene), "model": str(resolve(a.model)),
+    result = {"scene": str(scene), "model": str(model_path),
               "model_scene": model.config.get("run", {}).get("collect", {}).get("scene"), "physics": physics,
               "seed": a.seed, "paths": len(rows), "trials_per_path": a.trials, "trials": int(failed.size),
-              "failures": int(failed.sum()), "base_rate": float(failed.mean()), **score(pred, failed),
+              "failures": int(failed.sum()), "base_rate": float(failed.mean()),
+              **score({k: pred[k] for k in ("learned", "default_curves")}, failed),
               "tolerance": CALIBRATION_TOLERANCE, "inside_ci": sum(r["inside_ci"] for r in rows),
               "within_tolerance": sum(r["within_tolerance"] for r in rows), "per_path": rows}
+    if fits is not None:
+        result["free_width"] = free_width_result(pred, failed, fits["info"])
     line = json.dumps(result)
     atomic.write_text(out / "transfer.json", line + "\n")
     figure(out / "transfer.png", rows, f"{Path(a.model).name} in {scene.stem}: {len(rows)} paths x {a.trials}")

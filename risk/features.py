@@ -23,6 +23,12 @@ tether_length      m         traverse   taut tether length anchor -> contacts ->
 tether_contacts    count     traverse   number of contact points of the taut tether at s_i.
 =================  ========  =========  =====================================================
 
+Beyond the paper's six, :func:`free_width_field` (``FeatureContext.free_width``,
+:func:`free_width_column`) gives a seventh locale feature, the narrowest free width [m]
+through a cell. It is not in ``FEATURE_NAMES``: the trial records and the models fitted by
+``training/fit_risk.py`` keep the paper's six; studies that add it (``benchmarks/transfer.py
+--free-width``) append it as a column of their own.
+
 The locale features and the planners' viability use ``FeatureContext.grid``, the
 configuration space of the UAV (obstacles grown by its radius). The taut tether wraps
 around ``FeatureContext.tether_grid`` instead: the obstacles grown by the cable's own
@@ -48,6 +54,8 @@ __all__ = [
     "FeatureContext",
     "distance_field",
     "visibility_field",
+    "free_width_field",
+    "free_width_column",
     "action_length",
     "turn_angle",
     "path_features",
@@ -84,6 +92,109 @@ def distance_field(grid: OccupancyGrid) -> np.ndarray:
     padded = np.pad(grid.viable, 1, constant_values=False)
     d = distance_transform_edt(padded, sampling=grid.resolution)
     return d[tuple(slice(1, -1) for _ in range(grid.ndim))]
+
+
+def _width_directions(ndim: int) -> np.ndarray:
+    """One direction of each opposite pair the free width is measured along, as integer
+    cell steps: the ``ndim`` axes, then the ``2^(ndim-1)`` diagonals with every component
+    non-zero (3-D: the 4 body diagonals; 2-D: the 2 face diagonals)."""
+    axes = np.eye(ndim, dtype=np.int64)
+    diagonals = np.array([(1, *rest) for rest in product((1, -1), repeat=ndim - 1)], dtype=np.int64)
+    return np.vstack([axes, diagonals])
+
+
+def _reach(padded: np.ndarray, pad: int, shape: tuple[int, ...], step: np.ndarray, n_steps: int) -> np.ndarray:
+    """Per cell, the number of ``step`` moves to the first occupied cell of ``padded`` (the
+    occupancy with ``pad`` occupied layers around it), np.inf if none within ``n_steps``."""
+    first = np.full(shape, np.inf)
+    blocked = np.zeros(shape, dtype=bool)
+    for k in range(1, n_steps + 1):
+        view = padded[tuple(slice(pad + k * d, pad + k * d + n) for d, n in zip(step, shape))]
+        first[view & ~blocked] = k
+        blocked |= view
+        if blocked.all():
+            break
+    return first
+
+
+def free_width_field(grid: OccupancyGrid, max_range: float = 2.0) -> np.ndarray:
+    """Narrowest free width [m] through every cell centre: min over opposite direction pairs.
+
+    For each pair of opposite directions (the 3 axes and the 4 body diagonals in 3-D, see
+    :func:`_width_directions`), the width is the distance from the cell centre to the first
+    occupied cell along the + direction plus that along the - direction, each capped at
+    ``max_range``; the field is the smallest of these widths. A direction marches cell by
+    cell (one step = ``|step| * resolution``: ``resolution`` on an axis, ``sqrt(3) *
+    resolution`` on a body diagonal) and meets the first occupied cell at its near face,
+    ``(k - 0.5)`` steps from the centre. So a corridor of ``n`` free cells across is
+    ``n * resolution`` wide, and a cell with nothing within ``max_range`` in any direction
+    gets ``2 * max_range``.
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+        Usually ``FeatureContext.grid``, the UAV's configuration space.
+    max_range : float, default 2.0
+        Reach [m] of each direction: the simulator's range rays are 2 m long.
+
+    Returns
+    -------
+    width : float64 array, shape ``grid.shape``
+        In m, in ``[min(resolution, 2 max_range), 2 max_range]`` at free cells; 0 at
+        occupied cells (as the other locale fields give there; no state of a feasible path
+        is occupied).
+
+    Raises
+    ------
+    ValueError
+        If ``max_range`` is not a positive finite number of metres.
+
+    Notes
+    -----
+    Grid edge: cells outside the grid count as occupied, as in :func:`distance_field`. The
+    scenes of ``envs`` are enclosed by walls lying on the faces of the grid box, so the
+    border layer of their grid is occupied anyway and the choice changes nothing there.
+
+    Relation to the simulator's gap: ``envs.sim`` casts 14 rays of 2 m from the UAV centre
+    (the same 7 opposite pairs) against the real geometry, and its gap turbulence falls off
+    with ``w - 2 r``, ``w`` the narrowest pair sum and ``r`` the UAV radius. This field is
+    measured in the configuration space (obstacles grown by ``r``), so it estimates ``w - 2 r``
+    directly, cell-quantised and lower: for a wall across an axis each side reads between
+    ``d - r - resolution`` and ``d - r`` for a surface ``d`` away, about half a cell short;
+    a march along a row of cells stops at anything within about half a cell plus ``r`` of
+    its line, where a ray sees only the line (an edge beside the ray, the bars of a
+    railing); on a body diagonal a grown cube reaches ``sqrt(3) r`` towards a wall, not
+    ``r``. A diagonal runs through cell corners; a cell it touches only at a corner does not
+    stop it. It measures from the cell centre, the simulator from the UAV's position. Over
+    the free cells of ``configs/staircase.yaml`` and ``configs/stairwell_wide.yaml`` its
+    rank correlation with ``w - 2 r`` of rays cast from the cell centres against the scene
+    boxes is 0.76 and 0.77, its median 1.0 m against 2.1 m and 1.9 m.
+    """
+    rng = float(max_range)
+    if not np.isfinite(rng) or rng <= 0:
+        raise ValueError(f"max_range must be a positive number of metres, got {max_range!r}")
+    shape, res = grid.shape, grid.resolution
+    width = np.full(shape, np.inf)
+    for step in _width_directions(grid.ndim):
+        length = float(np.linalg.norm(step)) * res  # [m] per march step
+        n_steps = int(np.ceil(rng / length + 0.5))  # (n - 0.5) steps reach max_range
+        padded = np.pad(grid.occupied, n_steps, constant_values=True)
+        pair = sum(
+            np.minimum((_reach(padded, n_steps, shape, s, n_steps) - 0.5) * length, rng) for s in (step, -step)
+        )
+        width = np.minimum(width, pair)
+    width[grid.occupied] = 0.0
+    return width
+
+
+def free_width_column(ctx: FeatureContext, path) -> np.ndarray:
+    """(n+1,) free width [m] (``ctx.free_width``) at the cell of each state of ``path``.
+
+    Raises ValueError (from :meth:`OccupancyGrid.check_path`) naming an occupied, out-of-grid
+    or repeated state; consecutive states may be any distance apart.
+    """
+    p = ctx.grid.check_path(path, r_c=np.inf)
+    return ctx.free_width[tuple(p.T)]
 
 
 def _visibility_offsets(ndim: int) -> np.ndarray:
@@ -196,6 +307,12 @@ class FeatureContext:
     def visibility(self) -> np.ndarray:
         """Per-cell visibility field [0, 1]."""
         return visibility_field(self.grid, self.camera)
+
+    @cached_property
+    def free_width(self) -> np.ndarray:
+        """Per-cell narrowest free width [m] (:func:`free_width_field`, 2 m reach); not one of
+        ``FEATURE_NAMES``."""
+        return free_width_field(self.grid)
 
     @property
     def tether(self) -> TautTether:

@@ -10,6 +10,7 @@ import yaml
 
 import envs
 from envs.config import ConfigError
+from risk import FEATURE_NAMES
 
 ROOT = Path(__file__).resolve().parents[1]
 WIDE = ROOT / "configs" / "stairwell_wide.yaml"
@@ -102,4 +103,157 @@ def test_transfer_bad_inputs_name_the_problem(tmp_path, model_file, args, msg):
     base = ["--model", str(model_file), "--out", str(tmp_path / "out")]
     with pytest.raises(ValueError, match=msg):
         _transfer().main(base + args)
+    assert not (tmp_path / "out").exists()  # refused before anything is written
+
+
+# -- --free-width: refit with the free width on the model's own trials -----------------------------
+REASONS = ("collision_wall", "oscillation", "tether_contact", "stuck", "collision_railing")
+
+
+def _fake_collection(folder: Path, collect_hash: str = "h0"):
+    """A complete collection folder (plan.json + one shard) of 4 training and 1 held-out path
+    of the default scene, 4 trials each, with features of the scene and made-up outcomes (no
+    flying); returns its CollectConfig."""
+    import numpy as np
+
+    import risk
+    from training.collect_trials import CollectConfig, plan_paths
+    from training.shards import PLAN_FILE, ShardPlan, Trials, shard_name, write_shard
+
+    cfg = CollectConfig(scene=str(DEFAULT), out=str(folder), train_paths=4, train_trials=4, eval_paths=1,
+                        eval_trials=4, max_states=6, shard_trials=100)
+    plan = {"config": {"seed": cfg.seed, "shard_trials": cfg.shard_trials}, "code_version": "test",
+            "paths": plan_paths(cfg)}
+    folder.mkdir(parents=True)
+    (folder / PLAN_FILE).write_text(json.dumps(plan))
+    jobs = ShardPlan.from_plan(plan).shards[0]
+    ctx = envs.Scene(envs.load_config(DEFAULT)).feature_context
+    cells = {p["path_id"]: np.asarray(p["cells"]) for p in plan["paths"]}
+    rng = np.random.default_rng(0)
+    fail = [int(rng.integers(len(cells[pid]))) if rng.random() < 0.4 else -1 for _, pid, _, _ in jobs]
+    trials = Trials(job=jobs[:, 0], path_id=jobs[:, 1], seed=jobs[:, 3], fail=np.array(fail),
+                    reason=np.array([REASONS[j % len(REASONS)] if f >= 0 else "" for j, f in enumerate(fail)]),
+                    length=np.array([len(cells[pid]) for pid in jobs[:, 1]]),
+                    cells=np.concatenate([cells[pid] for pid in jobs[:, 1]]),
+                    features=np.concatenate([risk.path_features(ctx, cells[pid]) for pid in jobs[:, 1]]))
+    write_shard(folder / shard_name(0), trials, {"code_version": "test", "collect_hash": collect_hash,
+                                                 "plan_hash": ShardPlan.from_plan(plan).hash, "shard": 0,
+                                                 "jobs": jobs[:, 0].tolist()})
+    return cfg
+
+
+def _fitted_model_file(path: Path, collect, interaction: bool = False, collect_hash: str = "h0") -> Path:
+    """A model file whose config is a fit_risk run of ``collect`` (tiny, few epochs)."""
+    from risk.learned import LearnedRisk
+    from training import config as C
+    from training.fit_risk import FitConfig, ModelConfig
+
+    run = FitConfig(collect=collect, model=ModelConfig(hidden=2, max_epochs=3, patience=2, val_fraction=0.5,
+                                                       interaction=interaction))
+    torch.manual_seed(0)
+    LearnedRisk(hidden=2, interaction=interaction,
+                config={"scene_config_hash": collect_hash, "run": C.to_dict(run)}).save(path)
+    return path
+
+
+def _no_flying(mod, monkeypatch):
+    """Replace the flights by a fixed outcome pattern: trial k of path i fails when (i + k) % 3 == 0."""
+    import numpy as np
+
+    def fly(scene, plans, trials, seed, workers, physics=None):
+        return (np.arange(len(plans))[:, None] + np.arange(trials)[None, :]) % 3 == 0
+
+    monkeypatch.setattr(mod, "fly", fly)
+
+
+@pytest.mark.parametrize("interaction", [False, True])
+def test_transfer_free_width_refits_on_the_models_own_trials(tmp_path, monkeypatch, interaction):
+    collect = _fake_collection(tmp_path / "trials")
+    model = _fitted_model_file(tmp_path / "model.pt", collect, interaction)
+    mod = _transfer()
+    _no_flying(mod, monkeypatch)
+    fits = []
+    real_fit = mod.fit_learned_risk
+    monkeypatch.setattr(mod, "fit_learned_risk", lambda *a, **k: fits.append(k) or real_fit(*a, **k))
+    out = tmp_path / "out"
+    res = mod.main(["--scene", str(WIDE), "--model", str(model), "--paths", "2", "--trials", "3",
+                    "--out", str(out), "--free-width"])
+    assert json.loads((out / "transfer.json").read_text()) == json.loads(json.dumps(res))
+    fw = res["free_width"]
+    assert fw["feature_names"][-1] == "free_width" and len(fw["feature_names"]) == 7
+    assert fw["interaction"] is False and fw["trials_folder"] == str(tmp_path / "trials")
+    assert fw["trials"] == {"train": 8, "val": 8, "eval": 4}  # fit_risk's split: 2 + 2 paths x 4, 1 held out
+    assert "free_width" in fw["causes"]["collision_wall"] and fw["causes"]["tether_contact"] == ["tether_contacts"]
+    for k in ("ece", "brier"):
+        assert 0 <= fw["learned"][k] <= 1 and 0 <= fw["in_scene"]["free_width"][k] <= 1
+    rows = res["per_path"]
+    assert fw["inside_ci"] == sum(r["inside_ci_free_width"] for r in rows) <= fw["within_tolerance"]
+    assert fw["within_tolerance"] == sum(r["within_tolerance_free_width"] for r in rows)
+    assert all(0 <= r["predicted_free_width"] < 1 for r in rows)
+    # The same hyper-parameters and seed as the model's run, never a joint head over seven.
+    assert all(k["hidden"] == 2 and k["max_epochs"] == 3 and k["patience"] == 2 and k["seed"] == 0
+               and k["interaction"] is False for k in fits)
+    assert len(fits) == (2 if interaction else 1)
+    assert ("control_six" in fw) == interaction and ("note" in fw) == interaction
+    if interaction:
+        assert "interaction" in fw["note"] and fits[1]["feature_names"] == tuple(FEATURE_NAMES)
+        assert {"learned", "inside_ci", "within_tolerance", "fit"} <= set(fw["control_six"])
+    # The six-feature entries are those of a run without the option.
+    plain = mod.main(["--scene", str(WIDE), "--model", str(model), "--paths", "2", "--trials", "3",
+                      "--out", str(tmp_path / "plain")])
+    for k in ("learned", "default_curves", "constant", "inside_ci", "within_tolerance"):
+        assert plain[k] == res[k]
+    assert "free_width" not in plain and "predicted_free_width" not in plain["per_path"][0]
+
+
+def test_free_width_column_uses_each_scenes_own_grid(tmp_path):
+    """The refit's rows: the model's six columns, then the free width of the context given."""
+    import numpy as np
+
+    import risk
+    from risk.features import free_width_column
+
+    mod = _transfer()
+    ctx = envs.Scene(envs.load_config(WIDE)).feature_context
+    scene = envs.Scene(envs.load_config(WIDE))
+    path = [scene.start_cell, tuple(np.add(scene.start_cell, (0, 0, -1)))]
+    f = risk.path_features(ctx, path)
+    rows = mod.model_rows(tuple(risk.FEATURE_NAMES) + ("free_width",), ctx)(f, path)
+    assert rows.shape == (2, 7)
+    np.testing.assert_array_equal(rows[:, :6], f)
+    np.testing.assert_array_equal(rows[:, 6], free_width_column(ctx, path))
+    np.testing.assert_array_equal(mod.model_rows(("turn", "distance"), ctx)(f, path), f[:, [3, 0]])
+
+
+def test_transfer_free_width_missing_or_foreign_trials_name_the_folder(tmp_path, monkeypatch):
+    from training.collect_trials import CollectConfig
+    from training.shards import PLAN_FILE
+
+    mod = _transfer()
+    _no_flying(mod, monkeypatch)
+    base = ["--scene", str(WIDE), "--paths", "2", "--trials", "3", "--out", str(tmp_path / "out"), "--free-width"]
+    missing = _fitted_model_file(tmp_path / "m1.pt", CollectConfig(scene=str(DEFAULT), out=str(tmp_path / "none")))
+    with pytest.raises(ValueError, match=r"training trials .* \(collect\.out = .*none\) are missing.*"
+                                         r"python training/fit_risk.py"):
+        mod.main(base + ["--model", str(missing)])
+    collect = _fake_collection(tmp_path / "trials")
+    plan_file = tmp_path / "trials" / PLAN_FILE
+    full = plan_file.read_text()
+    plan = json.loads(full)
+    plan["config"]["shard_trials"] = 10  # the same 20 jobs in 2 shards: one is missing
+    plan_file.write_text(json.dumps(plan))
+    with pytest.raises(ValueError, match=r"trials in .*trials are incomplete \(1 of 2 shards\).*fit_risk.py"):
+        mod.main(base + ["--model", str(_fitted_model_file(tmp_path / "m0.pt", collect))])
+    plan_file.write_text(full)
+    (tmp_path / "trials" / "shard_00000.npz").rename(tmp_path / "trials" / "shard_00001.npz")
+    with pytest.raises(ValueError, match="not planned"):
+        mod.main(base + ["--model", str(_fitted_model_file(tmp_path / "m2.pt", collect))])
+    (tmp_path / "trials" / "shard_00001.npz").rename(tmp_path / "trials" / "shard_00000.npz")
+    with pytest.raises(ValueError, match="collect_hash='h0', expected 'other'"):
+        mod.main(base + ["--model", str(_fitted_model_file(tmp_path / "m3.pt", collect, collect_hash="other"))])
+    with pytest.raises(ValueError, match=r"holds no fit_risk.py run config"):
+        from risk.learned import LearnedRisk
+
+        LearnedRisk(hidden=2, config={}).save(tmp_path / "m4.pt")
+        mod.main(base + ["--model", str(tmp_path / "m4.pt")])
     assert not (tmp_path / "out").exists()  # refused before anything is written
