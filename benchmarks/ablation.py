@@ -6,8 +6,8 @@ channels on, each of ``failure_profile.CHANNELS`` off (turbulence, localisation,
 the cable itself), and ``localisation_only``. Prints one JSON line: per setting, per
 family and level, the failure rate with its 95% Wilson CI, and the check of the issue's
 target (with localisation noise alone, the 180-degree reversal and the sqrt3-cell line
-near obstacles each fail more often than the straight face line from the same start,
-CIs not overlapping).
+near obstacles each fail more often than the straight face line into the same cell, CIs
+not overlapping; the family has a face reversal and a diagonal one, both checked).
 
     python benchmarks/ablation.py [--trials 200] [--workers 2] [--physics OVERLAY]
         [--only near_obstacle turn action_length ...] [--out runs/ablation]
@@ -50,6 +50,7 @@ def target(profile: dict) -> dict:
     return {
         "checked": True,
         "reversal_above_straight": above(near["reversal"], near["straight"]),
+        "reversal_diag_above_straight": above(near["reversal_diag"], near["straight"]),
         "sqrt3_above_straight": above(near["sqrt3"], near["straight"]),
     }
 

@@ -146,24 +146,60 @@ def families(scene: Scene) -> dict[str, list[tuple[str, list]]]:
               Want(all=(("distance", 0.35, 9.0), ("visibility", lo, hi), ("tether_contacts", 1, 1)), tether_target=2.2))
         for lab, lo, hi in (("1", 1.0, 1.0), ("0.3-0.6", 0.3, 0.6), ("0", 0.0, 0.0))
     ]
-    # Near obstacles: from one start 1-2 cells off a surface, in full view, cable free, a
-    # straight face line, the same line with a 180-degree reversal half way, and a line of
-    # sqrt3-cell moves: what turning back and flying faster do near the same obstacles.
-    near = Want(all=(("distance", 0.24, 0.51), ("visibility", 1.0, 1.0), ("tether_contacts", 0, 0)), tether_target=2.0)
-    for ax, diag in (((0, 1, 0), (1, 1, -1)), ((1, 0, 0), (1, 1, -1)), ((0, 1, 0), (1, 1, 1)), ((1, 0, 0), (1, -1, -1)),
-                     ((0, 1, 0), (-1, 1, -1)), ((0, -1, 0), (1, -1, -1)), ((-1, 0, 0), (-1, 1, -1)), ((0, 0, -1), (1, 1, -1))):
-        back = tuple(-v for v in ax)
-        try:
-            fam["near_obstacle"] = list(zip(("straight", "reversal", "sqrt3"),
-                                            place(scene, [[ax] * 4, [ax, ax, back, back], [diag] * 4], near)))
-            break
-        except RuntimeError:
-            continue
+    # Near obstacles: four ways into the same cell N next to a surface ahead (N + a is an
+    # occupied cell): a straight face line that stops at N, the same line turning back at N
+    # (a face reversal at 0.5 m/s), a diagonal line turning back at N (the turn family's
+    # 180 degrees, 0.71 m/s), and a line of sqrt3-cell moves that stops at N (0.87 m/s). The
+    # surface is where an overshoot goes: what turning back and flying faster do there.
+    fam["near_obstacle"] = near_wall(scene)
     fam["checks"] = [
         level("short_straight_open", [Y] * 4, Want(all=OPEN)),
         ("railing_sharp_turns", railing_zigzag(scene)),
     ]
     return fam
+
+
+def near_wall(scene: Scene, tether_target: float = 2.0) -> list[tuple[str, list]]:
+    """The near-obstacle family (see :func:`families`): paths ending or turning back at one
+    cell N whose horizontal face neighbour N + a is occupied, approached along a (``straight``,
+    ``reversal``), along the horizontal diagonal a + b (``reversal_diag``, b horizontal across
+    a) or along a + b + c (``sqrt3``, c vertical). Every lattice move takes ``move_time``, so
+    each path closes on the wall at one cell per move; the diagonals share the tilt-limited
+    horizontal acceleration between two axes, so they have less of it to brake with. Every path
+    feasible, in full view and with the taut tether free, the first three states at least
+    0.45 m from the nearest occupied cell; among the placements the one whose
+    tether lengths are nearest ``tether_target`` [m]."""
+    grid, ctx = scene.grid, scene.feature_context
+    occ = grid.occupied
+    faces = [tuple(int(v) for v in row) for row in np.vstack([np.eye(3, dtype=int), -np.eye(3, dtype=int)])]
+    want = Want(flown=(("visibility", 1.0, 1.0), ("tether_contacts", 0, 0)))
+    best, best_score = None, np.inf
+    for n in map(tuple, np.argwhere(grid.viable)):
+        for a in faces:
+            if a[2] != 0:
+                continue  # the surface ahead is a wall or a rail: horizontally the vehicle is tilt-limited
+            ahead = tuple(x + y for x, y in zip(n, a))
+            if not grid.in_bounds(ahead) or not occ[ahead]:
+                continue
+            side = [f for f in faces if np.dot(f, a) == 0 and f[2] == 0]  # horizontal, across a
+            for b in side:
+                for c in ((0, 0, 1), (0, 0, -1)):
+                    e = tuple(x + y for x, y in zip(a, b))
+                    d = tuple(x + y + z for x, y, z in zip(a, b, c))
+                    back_a, back_e = tuple(-v for v in a), tuple(-v for v in e)
+                    plans = [(a, [a] * 4), (a, [a] * 4 + [back_a] * 2), (e, [e] * 4 + [back_e] * 2), (d, [d] * 4)]
+                    paths = [pattern_path(tuple(x - 4 * y for x, y in zip(n, m)), moves) for m, moves in plans]
+                    if not all(grid.in_bounds(p[0]) and grid.is_feasible(p) for p in paths):
+                        continue
+                    feats = [risk.path_features(ctx, p) for p in paths]
+                    if not all(_ok(f, want) and f[:3, FEATURES["distance"]].min() >= 0.45 for f in feats):
+                        continue  # the first three states away from surfaces: only N's matters
+                    score = sum(abs(f[:, FEATURES["tether_length"]].mean() - tether_target) for f in feats)
+                    if score < best_score:
+                        best, best_score = paths, score
+    if best is None:
+        raise RuntimeError("no free placement of the near-obstacle family on this grid")
+    return list(zip(("straight", "reversal", "reversal_diag", "sqrt3"), best))
 
 
 def railing_zigzag(scene: Scene) -> list[tuple]:
