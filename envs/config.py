@@ -159,67 +159,117 @@ class SceneConfig:
 @dataclass(frozen=True)
 class SimConfig:
     physics_hz: int = 240
-    """Physics rate [Hz] (pybullet time step 1/physics_hz)."""
+    """Physics rate [Hz] (pybullet time step 1/physics_hz = 4.2 ms, pybullet's default step): resolves the
+    fastest simulated dynamics (attitude loop 7.7 rad/s, 0.016 kg chain links on point-to-point joints)
+    with margin. Status: numerical setting, not a physical parameter."""
     control_hz: int = 48
-    """Controller rate [Hz]; must divide physics_hz."""
+    """Controller rate [Hz]; must divide physics_hz (240 / 5). One loop for position and attitude, above the
+    30 fps tracker; the attitude loop's omega_n dt = 7.7 / 48 = 0.16, well inside discrete stability (real
+    autopilots run attitude at hundreds of Hz). Status: design/numerical setting."""
     reach_tolerance: float = 0.12
-    """The last state is finished when the UAV is within this distance [m] of its centre ..."""
+    """The last state is finished when the UAV (true position) is within this distance [m] of its centre, just
+    under half a 0.25 m cell so a settled UAV is inside its own cell (status: a definition, not a physical
+    value; 0.1-0.15 m would do as well) ..."""
     settle_speed: float = 0.35
-    """... and slower than this [m/s] (paper Sec. III.A: 'within an acceptable tolerance')."""
+    """... and slower than this [m/s] (paper Sec. III.A: 'within an acceptable tolerance'). Status: a
+    definition set with the first simulator, not derived; plausible 0.1-0.5 m/s. It matters: the open-air
+    'stuck' failures are last states the cable's gust tug keeps moving at ~0.3 m/s (docs/simulator.md)."""
     start_hold: float = 0.5
-    """Time [s] hovering at s_0 before the first move (finishing state 0)."""
+    """Time [s] hovering at s_0 before the first move (finishing state 0). The UAV starts at rest on its
+    setpoint after 0.25 s of chain settling, so the hold only lets the cable's and the gusts' first pull
+    act (short against the position loop's ~2 s settling time, 4 / (zeta omega_n)). Status: procedural, not
+    physical."""
     move_timeout: float = 4.0
-    """A state not reached ``move_time`` + this [s] after its move began is a 'stuck' failure."""
+    """A state not reached ``move_time`` + this [s] after its move began is a 'stuck' failure: 4 s = 8 move
+    times, twice the position loop's ~2 s settling time, so a UAV still short of the state is held off it
+    (cable, snag, gusts), not slow. Status: detector definition (first simulator); 2-10 s as defensible, it
+    shifts the 'stuck' count."""
     solver_iterations: int = 30
-    """pybullet constraint solver iterations."""
+    """pybullet constraint solver iterations per step (the chain's joints, the spool brake, snag pins); more
+    would make the chain stiffer and its limited-force constraints more exact. Status: numerical setting,
+    not physical; no convergence study is recorded."""
     move_time: float = 0.5
-    """Time [s] the reference takes for every lattice move, whatever its
-    length (a lattice planner's timing: a face move of 0.25 m at 0.5 m/s, a 3-D diagonal at
-    0.87 m/s, indoor speeds of a small quadrotor)."""
+    """Time [s] the reference takes for every lattice move, whatever its length (a lattice planner's fixed
+    step): a face move of 0.25 m at 0.5 m/s, a 2-D diagonal at 0.71, a 3-D diagonal at 0.87 m/s, careful
+    indoor speeds of a small quadrotor (plausible 0.3-1.5 m/s). Status: design value of the continuous
+    flight, not tuned on the failure profile; it sets how hard a sharp turn is."""
     acceptance_radius: float = 0.1
-    """A state counts as reached when the estimated position passes
-    within this distance [m] of its centre (PX4's mission acceptance radius, scaled to the
-    0.25 m cells: 0.4 cell, so a reached state is nearer its own centre than any other)."""
+    """A state counts as reached when the estimated position passes within this distance [m] of its centre
+    (PX4's mission logic, scaled to the 0.25 m cells: 0.4 cell, so a reached state is nearer its own centre
+    than any other). Status: design value, not physical; anything below half a cell (0.125 m) keeps that
+    property."""
     reference_tau: float = 0.1
-    """Time constant [s] with which the reference velocity turns onto a
-    new leg (first-order, position pulled back onto the leg at the critically damped rate
-    1/(4 tau)). 0.1 s: the setpoint is on the new leg within ~0.3 s, well inside one
-    move_time; the position loop's own bandwidth (sqrt(kp) = 2.4 rad/s) is far lower, so
-    a sharp turn at speed asks for more than the vehicle can give."""
+    """Time constant [s] with which the setpoint velocity turns onto a new leg (first order; position pulled
+    back at the critically damped rate 1/(4 tau)): on the new leg in ~3 tau = 0.3 s, inside one move_time,
+    far faster than the position loop (sqrt(kp) = 2.4 rad/s), so a sharp turn asks |dv| / tau = 7-10 m/s^2
+    against the 5.4 the tilt limit gives. Status: design value, not tuned on the failure profile."""
 
 
 @dataclass(frozen=True)
 class UAVConfig:
     mass: float = 1.0
-    """Take-off mass [kg]."""
+    """Take-off mass [kg]: the scenario's small indoor quadrotor (frame, battery, camera, tether attachment);
+    every disturbance std is scaled by its weight m g = 9.81 N. Status: physical (the vehicle's
+    specification)."""
     inertia: Vec3 = (0.012, 0.012, 0.022)
-    """Principal moments of inertia [kg m^2]."""
+    """Principal moments of inertia [kg m^2]. High for the 0.15 m radius: motors and props (4 x 0.06 kg at
+    0.088 m), guards and a 0.7 kg core give Ixx 0.002-0.003, Izz 0.003-0.005 (these values fit ~0.28 m arms).
+    Kept because what sets the response to a torque disturbance is the attitude stiffness I omega_n^2
+    (attitude gains scale with I): 0.012 x 7.7^2 = 0.72 N m/rad here, against ~0.003 x 20^2 = 1.2 for a real
+    0.3 m frame with a ~20 rad/s attitude loop, which the 48 Hz control step cannot resolve. Status: a
+    departure, within 2x in the quantity that matters; torques cap spin-up at 50 rad/s^2."""
     radius: float = 0.15
-    """Collision radius [m] (a sphere around the rotors); the grid is inflated by it."""
+    """Collision radius [m] (a sphere around the rotors); the grid is inflated by it. A 0.3 m vehicle: four
+    rotors fit inside an X frame with R = 0.062 m (5-inch props) 0.088 m from the centre (d + R = 0.15,
+    R = d / sqrt 2), enough disc area for 1 kg at T/W 2.2. Status: physical (the vehicle's size)."""
     thrust_to_weight: float = 2.2
-    """Largest total thrust / weight."""
+    """Largest total thrust / weight [-]: 21.6 N, a margin of (2.2 - 1) m g = 11.8 N over hover. About 2 is
+    the usual minimum for a controllable multirotor and 2-3 typical of camera/indoor frames (racing frames
+    5+). Status: physical, typical value (plausible 1.8-3)."""
     max_torque: Vec3 = (0.6, 0.6, 0.15)
-    """Largest body torques [N m]."""
+    """Largest body torques [N m]. Roll/pitch: hover thrust (9.8 N) shifted wholly to one side of the X frame,
+    moment arm 0.088 / sqrt 2 = 0.062 m: 0.61 N m. Yaw: rotor drag torque Q/T ~0.009 m (small props) x
+    ~11 N of differential thrust = 0.1 N m, 0.15 is 1.5x that. Status: roll/pitch physical; yaw an estimate
+    (0.05-0.2)."""
     drag: float = 0.15
-    """Linear aerodynamic drag coefficient [N s/m] of the airframe."""
+    """Linear aerodynamic drag coefficient [N s/m] of the airframe: mostly rotor drag (blade flapping, linear
+    in airspeed), below the momentum bound rho A v_h = 1.2 x 0.048 m^2 x 9.2 m/s = 0.5 (4 discs of R 0.062
+    m); frame drag 1/2 rho Cd A v^2 (A 0.03 m^2, Cd 1) is 0.02 N at 1 m/s. Status: estimate (0.05-0.5);
+    0.13 N at 0.87 m/s."""
 
 
 @dataclass(frozen=True)
 class ControllerConfig:
     pos_kp: Vec3 = (6.0, 6.0, 8.0)
-    """Position loop proportional gains [1/s^2]."""
+    """Position loop proportional gains [1/s^2]: omega_n = sqrt(kp) = 2.45 (xy), 2.83 rad/s (z), 3x below the
+    attitude loop's 7.7 rad/s. Counting the attitude loop's lag the xy phase margin is only ~25 deg (the
+    0.1 s position latency barely changes it): a lightly damped cascade. Status: design values of the first
+    simulator."""
     pos_ki: Vec3 = (2.0, 2.0, 2.0)
-    """Position loop integral gains [1/s^3]."""
+    """Position loop integral gains [1/s^3]: zero at ki / kp = 0.33 rad/s, a decade below the ~3.6 rad/s
+    crossover, to take out steady pulls (cable weight 0.39 N/m, spool brake <= 1 N) at little phase cost;
+    Routh-stable (kd kp = 24 > ki). Status: design values of the first simulator."""
     pos_kd: Vec3 = (4.0, 4.0, 5.0)
-    """Position loop derivative gains [1/s]."""
+    """Position loop derivative gains [1/s] on the (current, IMU-aided) velocity error: damping ratio
+    kd / (2 sqrt(kp)) = 0.82 (xy), 0.88 (z) for the position loop alone. Status: design values of the first
+    simulator."""
     integral_limit: float = 1.0
-    """Anti-windup bound on the position error integral [m s]."""
+    """Anti-windup bound on the position error integral [m s]: ki x 1.0 = 2 m/s^2, 2 N on 1 kg, enough to hold
+    the steady pull of ~3 m of cable (0.39 N/m, ~1.2 N if it all hangs from the UAV) plus the spool brake
+    (<= 1 N). Status: kept from the failure-profile tuning (0.5 -> 1.0 in cfcb5f7); within the 0.5-1.25 m s
+    that 1-2.5 N of steady pull calls for."""
     max_tilt: float = 0.5
-    """Largest commanded tilt [rad]."""
+    """Largest commanded tilt [rad] (29 deg): horizontal acceleration up to g tan 0.5 = 5.4 m/s^2; at T/W 2.2
+    the vehicle could hold altitude to acos(1/2.2) = 63 deg, so 0.5 is a conservative indoor limit, not a
+    thrust limit. Status: design value (plausible 0.35-0.8); with reference_tau it sets how hard sharp
+    turns are."""
     att_kp: Vec3 = (60.0, 60.0, 8.0)
-    """Attitude loop proportional gains [1/s^2] (scaled by inertia)."""
+    """Attitude loop proportional gains [1/s^2] (scaled by inertia, so inertia-free until the torque limit):
+    omega_n = sqrt(60) = 7.7 rad/s roll/pitch, 2.8 yaw; of the order of small autopilots' angle loops
+    (~5-10 rad/s). Motor lag (tens of ms) is not modelled. Status: design values of the first simulator."""
     att_kd: Vec3 = (10.0, 10.0, 3.0)
-    """Attitude loop derivative gains [1/s] (scaled by inertia)."""
+    """Attitude loop derivative gains [1/s] (scaled by inertia): damping ratio 10 / (2 x 7.7) = 0.65
+    roll/pitch, 3 / (2 x 2.8) = 0.53 yaw. Status: design values of the first simulator."""
 
 
 @dataclass(frozen=True)
@@ -227,99 +277,167 @@ class TetherConfig:
     enabled: bool = True
     """False: an untethered UAV (no chain, no tether disturbances)."""
     link_length: float = 0.4
-    """Length [m] of one rigid chain link."""
+    """Length [m] of one rigid chain link: the cable's discretisation, not a cable property. A 2.5-3 m span is
+    6-8 links (fast), but the chain cannot bend tighter than one link over an edge, so wraps and sag are
+    coarse (0.1-0.2 m would be more faithful). Status: numerical setting of the first simulator."""
     link_radius: float = 0.012
-    """Collision radius [m] of a link (capsule)."""
+    """Collision radius [m] of a link (capsule). Not the cable's radius: 0.04 kg/m is a ~4-6 mm cable (radius
+    2-3 mm); 12 mm makes the cable touch edges ~1 cm sooner and sets the scale of snag_slip. Status:
+    numerical choice of the first simulator (reason not recorded), 4-6x the physical radius."""
     linear_density: float = 0.04
-    """Tether mass per length [kg/m]."""
+    """Tether mass per length [kg/m] (0.39 N/m; 3 m weigh 1.2 N, 12% of the UAV's weight): a powered tether,
+    two 1.5-2 mm^2 copper conductors (2 x 1.5e-6 to 2 x 2e-6 m^2, x 8960 kg/m^3: 0.027-0.036 kg/m) plus
+    Kevlar and jacket, ~4-6 mm across. Status: estimate; 0.01 (thin high-voltage or data tether) to 0.05
+    kg/m."""
     drag: float = 0.6
-    """Linear velocity damping of each link (pybullet linearDamping): air drag on the cable."""
+    """Linear velocity damping k of each link (pybullet linearDamping; a multibody feels F = m v k (1 + |v|)):
+    0.024 v (1 + |v|) N per metre. Still-air drag of a 5 mm cable, 1/2 rho Cd d v^2 (Cd 1.2) = 0.0036 v^2
+    N/m, is 13x less at 1 m/s. Status: LOOKS HIGH as air drag (doubles as numerical damping of the chain);
+    small in absolute terms (~0.05 N on 3 m of cable at 0.5 m/s)."""
     friction: float = 0.8
-    """Link-obstacle friction coefficient (rubbing on railings)."""
+    """Link-obstacle friction coefficient [-] (cable jacket on railings and concrete edges: ~0.3-0.8 for
+    polymer jackets). Bullet multiplies it by the scene's 0.8, so the contact mu is 0.64; over a 90 deg
+    bend the capstan ratio is e^(0.64 pi/2) = 2.7. Status: estimate, at the high end of 0.3-1.0."""
     slack: float = 1.0
-    """The spool keeps paid-out length = slack x straight anchor-UAV distance + slack_extra
-    (near taut, as the paper's taut-tether model assumes; more slack drapes the cable on rails)."""
+    """The spool keeps paid-out length = slack x straight anchor-UAV distance + slack_extra [-] (near taut, as
+    the paper's taut-tether model assumes; more slack drapes the cable on rails). Status: kept from the
+    failure-profile tuning (1.08 -> 1.0 in cfcb5f7); at the taut end of a plausible 1.0-1.1."""
     slack_extra: float = 0.05
-    """Extra paid-out length [m] above the straight distance."""
+    """Extra paid-out length [m] above slack x the straight distance. Status: kept from the failure-profile
+    tuning (0.15 -> 0.05 in cfcb5f7); plausible 0-0.3 m. 0.05 m lets a 3 m span sag only ~0.24 m (extra
+    length 8 s^2 / 3 L), which takes ~1.3-1.8 N of tension, more than the 1 N brake holds, so on long spans
+    the brake slips."""
     reel_rate: float = 1.0
-    """Largest pay-out / reel-in speed [m/s]."""
+    """Largest pay-out / reel-in speed [m/s]: above the fastest lattice move (a 3-D diagonal at 0.87 m/s), so
+    the spool keeps up with any radial motion. Status: design value (plausible 0.5-3 m/s)."""
     spool_tension: float = 1.0
-    """Spool brake force [N]: the anchor holds the cable with at most this force."""
+    """Spool brake force [N]: the anchor holds the cable with at most this force, beyond it the spool slips.
+    1 N is 10% of the UAV's weight, 8% of its thrust margin, the weight of ~2.5 m of cable. Status: kept
+    from the failure-profile tuning (first simulator's value, listed as tuned in cfcb5f7); plausible
+    0.5-5 N (a soft, low-tension tether manager at 1 N)."""
     max_links: int = 24
-    """Longest chain; more is clamped (the spool runs out)."""
+    """Longest chain; more is clamped (the spool runs out): 24 x 0.4 = 9.6 m, beyond the 6.1 m (staircase) and
+    6.5 m (stairwell_wide) from the anchor to the farthest grid corner. Status: spool capacity; does not
+    bind here."""
 
 
 @dataclass(frozen=True)
 class DisturbanceConfig:
-    turbulence_level: float = 1.25
-    """The one global difficulty knob: a factor on every turbulent force and torque (free
-    air, wall, gap, and the gusts' tug on the cable); how gusty the stairwell is
-    (ventilation, stack effect, the UAV's own recirculation). Set once so that the good
-    viewpoint paths fail in the range the paper saw; every factor's effect is then measured,
-    not set. The sweep (100 trials per viewpoint path, seeds 0-99): 1.0 -> green 0.08, red
-    0.57 (60 trials); 1.2 -> 0.13, 0.74; 1.3 -> 0.12, 0.81; 1.5 -> 0.35, 0.97 (60). No level
-    puts both in the paper's 20-80%: green reaches 0.2 only where red is above 0.9. 1.25
-    keeps red in range and green as near it as that allows."""
+    turbulence_level: float = 3.25
+    """The one global difficulty knob [-]: a factor on every turbulent force and torque (free air, wall, gap,
+    and the gusts' tug on the cable); how gusty the stairwell is (ventilation, stack effect, the UAV's own
+    recirculation). Set once, from ``python benchmarks/knob_sweep.py --levels 1.25 2 3 3.25 3.5 4 --trials
+    60`` (the reference viewpoint paths, seeds 0-59), as the lowest level at which both good paths fail in the
+    range the paper saw for good paths (20-80%): 1.25 -> green 0.08, red 0.12; 2 -> 0.05, 0.18; 3 -> 0.15,
+    0.75; 3.25 -> 0.30, 0.78; 3.5 -> 0.50, 0.85; 4 -> 0.63, 0.95. Every factor's effect is then measured,
+    not set. At 3.25 the free-air std is 0.048 m g (0.48 N), above the 0.005-0.03 estimated for a still
+    stairwell: the paper's failure rates need a gustier stairwell than the base estimates give."""
     turbulence_base: float = 0.015
-    """Turbulent force std in free air, as a fraction of the UAV weight."""
-    turbulence_wall: float = 0.20
-    """Extra turbulent force std (fraction of weight) at zero clearance to a surface."""
+    """Turbulent force std in free air [fraction of m g]: 0.15 N (0.18 N at level 1.25), ~1.5% thrust
+    unsteadiness plus draughts (a 0.3 m/s gust on 0.15-0.5 N s/m of rotor drag: 0.05-0.15 N). Status: kept
+    from the failure-profile tuning (first simulator's value, confirmed in cfcb5f7); within a plausible
+    0.005-0.03."""
+    turbulence_wall: float = 0.05
+    """Extra turbulent force std [fraction of m g] at zero clearance to a surface: 0.49 N (times the level).
+    The mean wall/ceiling effect on a rotor (Cheeseman-Bennett, T/T_inf = 1/(1 - (R/4z)^2), R 0.062 m) is
+    +1% of thrust at the nearest rotor height the sphere allows (z 0.15 m), +7% at z = R; the unsteady part
+    of the recirculating wash is taken of the same order, ~5%. Status: estimate, plausible 0.02-0.1 (no model
+    pins the unsteady part). Until issue 17 this was 0.20, kept from the old simulator's tuning: 4x this."""
     wall_scale: float = 0.2
-    """Decay length [m] of wall turbulence with clearance."""
-    turbulence_gap: float = 0.25
-    """Extra turbulent force std (fraction of weight) in a gap of zero width."""
+    """Decay length [m] of wall turbulence with clearance: between a rotor diameter (0.12 m) and the vehicle's
+    size (0.3 m), the scale of the recirculating wake (the Cheeseman-Bennett mean halves from z = 0.15 to
+    0.21 m). Status: estimate (first simulator), plausible 0.1-0.4 m."""
+    turbulence_gap: float = 0.05
+    """Extra turbulent force std [fraction of m g] in a gap of zero free width beyond the UAV's diameter (the
+    wake has nowhere to go), on top of the wall term: 0.49 N (times the level). Of the order of the wall
+    term, for the same reason (recirculation of the wash, now from two sides). Status: estimate, plausible
+    0.02-0.1. Until issue 17 this was 0.25, kept from the old simulator's tuning: 5x this."""
     gap_scale: float = 0.35
-    """Decay length [m] of gap turbulence with the free width beyond the UAV's diameter."""
+    """Decay length [m] of gap turbulence with the free width beyond the UAV's diameter: about the vehicle's
+    diameter (0.3 m), the width over which a confined wake spreads and escapes. Status: estimate (first
+    simulator), plausible 0.15-0.6 m."""
     turbulence_tau: float = 0.25
-    """Correlation time [s] of the turbulence (Ornstein-Uhlenbeck)."""
+    """Correlation time [s] of the turbulence (Ornstein-Uhlenbeck), also of the cable's sway: eddy turnover
+    L / u of rotor recirculation near a surface, L 0.15-0.3 m over u 1-3 m/s (part of the 9 m/s induced
+    velocity): 0.05-0.3 s; stairwell draughts (L ~1 m, u 0.2-0.5 m/s) would be 2-5 s. Status: estimate; it
+    lies within the position loop's band (1 / 2.45 rad/s = 0.4 s), so gusts are only partly rejected."""
     torque_ratio: float = 0.05
-    """Turbulent torque std [N m] per unit of turbulent force std [N] (rotor asymmetry)."""
+    """Turbulent torque std [N m] per unit of turbulent force std [N]: a force fluctuating at one rotor acts
+    at its moment arm, 0.062 m about roll/pitch (rotors 0.088 m out on the X frame), so ~0.03-0.09 m for
+    partly correlated rotors. Applied on all three axes. Status: estimate (first simulator)."""
     loc_noise_base: float = 0.01
-    """Localisation noise std [m] with full visibility."""
+    """Localisation noise std [m] with full visibility: a 30 fps camera at 2.5-3 m resolves ~3-7 mm per pixel
+    (VGA-720p, ~70 deg FOV), ~5 mm laterally with sub-pixel centroids; range from apparent size or stereo
+    is worse (2-6 cm). Status: estimate (first simulator), on the optimistic side of 0.005-0.05 m."""
     loc_noise_vis: float = 0.12
-    """Extra localisation noise std [m] when the UAV is fully occluded from the camera."""
+    """Extra localisation noise std [m] when the UAV is fully occluded (the estimate falls back on the tether
+    angle and the IMU): ~2.5 deg of cable-angle jitter at 2.7 m; the tether-angle bias of the simulated
+    cable is separate. Status: kept from the failure-profile tuning (0.04 -> 0.12 in cfcb5f7); within
+    0.05-0.2 m."""
     rail_clutter: float = 0.15
-    """Margin [m] by which railings occlude the UAV from the camera's tracker (0 = bare bars)."""
+    """Margin [m] by which railings occlude the UAV from the camera's tracker (0 = bare bars): one UAV radius,
+    so a bar across the UAV's silhouette breaks the segmentation. Status: kept from the failure-profile
+    tuning (new in cfcb5f7); geometric, plausible 0 (a tracker robust to thin bars) to 0.15 m."""
     loc_noise_range: float = 0.01
-    """Extra localisation noise std [m] per metre of paid-out tether (tether-angle estimate)."""
+    """Extra localisation noise std [m] per metre of paid-out tether (position = exit angles x length, so 0.01
+    rad = 0.6 deg of angle error is 1 cm per metre), added at any visibility. Status: kept from the
+    failure-profile tuning (new in cfcb5f7); within 0.005-0.03 m/m (exit-angle sensing of 0.3-2 deg)."""
     loc_tau: float = 0.3
-    """Correlation time [s] of the localisation error."""
+    """Correlation time [s] of the localisation error: the smoothing of a tracker and filter fed at 30 fps
+    (~10 frames), so an error persists over many control steps. Status: estimate (first simulator),
+    plausible 0.1-1 s."""
     loc_latency: float = 0.1
-    """Age [s] of the position fix the controller sees (rounded to control steps): the
-    ground robot's camera tracker delivers where the UAV was. The velocity estimate stays
-    current (an IMU-aided filter). 0.1 s: a 30 fps frame, ~30-50 ms of detection and
-    tracking, ~20 ms of radio link to the UAV."""
+    """Age [s] of the position fix the controller sees (rounded to control steps): the ground robot's camera
+    tracker delivers where the UAV was; the velocity estimate stays current (IMU-aided). 0.1 s: a 30 fps
+    frame, ~30-50 ms of detection and tracking, ~20 ms of radio link. Status: estimate, plausible
+    0.05-0.2 s."""
     vel_noise: float = 0.05
-    """Velocity estimate noise std [m/s]."""
+    """Velocity estimate noise std [m/s], white per control step (48 Hz): an IMU-aided filter's velocity;
+    through kd = 4 it is 0.2 N of force noise on 1 kg. Status: estimate (first simulator), plausible
+    0.02-0.1 m/s."""
     tether_pull: float = 0.02
-    """Spool tension [N] per metre of paid-out tether (grows with length)."""
-    tether_sway: float = 0.022
-    """Std of the tether's swaying tug, as a fraction of the UAV weight per metre paid out."""
+    """Spool tension [N] per metre of paid-out tether, towards the anchor: 0.06 N at 3 m. Cable weight and
+    drag are simulated; the length-dependent spool mechanism is a constant-torque drum whose radius shrinks
+    as it pays out (1 N -> 1.7 N from 5 to 3 cm over 10 m: 0.07 N/m); a tension-controlled spool gives 0.
+    Status: estimate (first simulator), 0-0.07 N/m; negligible either way."""
+    tether_sway: float = 0.005
+    """Std of the cable's swaying tug [fraction of m g per m paid out]: 0.13 N at 2.7 m (times the level).
+    Drag on a 3-6 mm cable (0.5 rho Cd d u^2 = 0.002-0.004 u^2 N/m) is ~0.01 N for a 1 m/s draught over 3 m,
+    0.02-0.15 N on the 0.4 m nearest the UAV in its 5-10 m/s rotor wash; a swinging cable's tension varies by
+    ~10% of its 1.1 N weight, 0.1 N: about 0.1-0.2 N at 3 m, 0.004-0.007 per m. Status: estimate (upper
+    half). Until issue 17 this was 0.022, kept from the old simulator's tuning: 4.4x this."""
     snag_rate: float = 0.07
-    """Snag hazard [1/s] per link touching an obstacle."""
+    """Snag hazard [1/s] per link touching an obstacle. No model gives it; as a catch chance per fixture, a
+    cable sliding at 0.5 m/s past posts 0.5 m apart meets one a second: 0.07/s = 7% per post. Status: kept
+    from the failure-profile tuning (0.25 -> 0.09 -> 0.07, cfcb5f7, 22e061e); unmeasured, 0.01-0.3/s."""
     snag_hold: float = 2.0
-    """Mean holding force [N] of a snag. A caught link is pinned by a
-    constraint of limited force, drawn per snag from an exponential distribution with this
-    mean (the friction of a cable wedged on an edge, mu N, with an unknown normal force).
-    2 N: about a fifth of the 1 kg UAV's thrust margin ((2.2 - 1) m g = 11.8 N), so most
-    snags can be pulled free and some hold."""
+    """Mean holding force [N] of a snag (a pin of limited force, exponential per snag): friction of a cable
+    wedged on an edge; the capstan bound for the 1 N spool tension over a 90 deg bend at mu 0.64 is 1 N x
+    (e^1.0 - 1) = 1.7 N. 2 N: a fifth of the 11.8 N thrust margin, so most snags pull free and some hold.
+    Status: estimate, plausible 0.5-5 N."""
     snag_slip: float = 0.05
-    """A snag lets go when its link has been dragged this far [m] from
-    where it caught (the cable slid off the edge: about two cable diameters)."""
+    """A snag lets go when its link has been dragged this far [m] from where it caught (the cable slid off the
+    edge): about two diameters of the 24 mm collision capsule; a real 4-6 mm cable clears a 40 mm rail edge
+    after ~0.02-0.03 m. Status: estimate tied to the capsule size, plausible 0.02-0.1 m."""
 
 
 @dataclass(frozen=True)
 class FailureConfig:
     max_tilt: float = 0.7
-    """Attitude past this tilt [rad] ..."""
+    """Attitude past this tilt [rad] (40 deg, 0.2 rad beyond the controller's 0.5 rad limit: the attitude loop
+    has lost track; thrust could hold altitude to 63 deg; status: detector definition, plausible 0.6-1.0)
+    ..."""
     max_tracking_error: float = 0.35
-    """... or tracking error past this distance [m] from the reference ..."""
+    """... or tracking error past this distance [m] from the reference (1.4 cells: more than the 0.15 m grid
+    inflation plus most of a cell, so the UAV has left its planned corridor; status: detector definition,
+    plausible 0.25-0.5 m) ..."""
     oscillation_time: float = 0.4
-    """... for this long [s] is an 'oscillation' failure."""
+    """... for this long [s] is an 'oscillation' failure: longer than one gust (turbulence_tau 0.25 s), short
+    against the position loop's 2.6 s period. Status: detector definition, plausible 0.2-1 s."""
     bend_error: float = 0.15
-    """A failure is attributed to ``tether_contact`` when, at that moment,
-    a link is snagged or the cable bent over an edge puts the tether-angle estimate more
-    than this [m] off the true position (about the UAV radius)."""
+    """A failure is attributed to ``tether_contact`` when, at that moment, a link is snagged or the cable bent
+    over an edge puts the tether-angle estimate more than this [m] off the true position (the UAV radius).
+    Status: attribution threshold (changes the label, not the outcome)."""
 
 
 @dataclass(frozen=True)

@@ -100,13 +100,15 @@ def test_trials_are_seeded_and_pass_through_their_states(runner):
     assert (a.success, a.failed_state, a.failure_reason, a.sim_time) == (b.success, b.failed_state, b.failure_reason, b.sim_time)
     assert np.array_equal(a.final_position, b.final_position)
     # No state but the last is settled: a move but the last ends about when its carrot
-    # arrives (move_time; later at a turn, and the fix is loc_latency old), at speed.
-    sim = runner.sim
-    assert sim.reset(path[0], np.random.default_rng(3)) is None
-    moves = [sim.fly_to(c, final=False) for c in path[1:-1]]
-    assert all(m.reason is None for m in moves)
-    times = np.array([m.time for m in moves])
-    assert np.median(times) < runner.cfg.sim.move_time + 0.3 and times.max() < 2.0, times
+    # arrives (move_time; later at a turn, and the fix is loc_latency old), at speed. In calm
+    # air, so that no seed's gust ends the flight first.
+    with TrialRunner(load_config(**{"disturbances.turbulence_level": 0.0})) as calm:
+        sim = calm.sim
+        assert sim.reset(path[0], np.random.default_rng(3)) is None
+        moves = [sim.fly_to(c, final=False) for c in path[1:-1]]
+        assert all(m.reason is None for m in moves), [m.reason for m in moves]
+        times = np.array([m.time for m in moves])
+        assert np.median(times) < calm.cfg.sim.move_time + 0.3 and times.max() < 2.0, times
 
 
 def test_a_reached_state_keeps_its_speed(runner):
