@@ -15,3 +15,8 @@ model:
   lr: 0.02
   max_epochs: 300
   patience: 25
+  # The six elements plus the interaction element (a joint head over a state's six
+  # features). Chosen by validation likelihood: on these trials, fit seeds 0-3, validation
+  # NLL 1.71-1.99 with it against 2.39-2.62 for the paper's six alone (held-out ECE
+  # 0.023-0.042 against 0.044-0.066; README, Learned risk).
+  interaction: true

@@ -64,9 +64,10 @@ class ModelConfig:
     """Share of training paths held out for early stopping (split by path, not trial)."""
     interaction: bool = False
     """Add the interaction element: a joint head over all six features of a state
-    (``risk.learned``), in every failure's cause set. Off: the paper's product of six
-    one-feature elements. ``configs/fit_interaction.yaml`` turns it on with five times the
-    training paths, the model ``evaluate.py`` plans with (README, Results)."""
+    (``risk.learned``), in every failure's cause set. Off (this default): the paper's
+    product of six one-feature elements. ``configs/fit_risk.yaml`` (the main job) turns it
+    on, chosen by validation likelihood; ``configs/fit_interaction.yaml`` does too, with
+    five times the training paths: the model ``evaluate.py`` plans with (README, Results)."""
 
     def validate(self) -> None:
         if not 0 < self.val_fraction < 1:
