@@ -46,6 +46,8 @@ RAY_RANGE = 2.0
 _RAY_VECTORS = RAY_RANGE * RAY_DIRECTIONS
 _CAMERA_OFFSETS = np.array([[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 """(7, 3) camera ray targets on the UAV, in units of its radius: centre, then +-x, +-y, +-z."""
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
 _OPPOSITE_PAIRS = [(0, 1), (2, 3), (4, 5)] + [(6 + i, 13 - i) for i in range(4)]
 
 
@@ -230,7 +232,12 @@ class StairSim:
                 teth.release(link)
             for link, hold in self.dist.snag_starts(touching, teth.snags, self.dt_ctrl):
                 teth.snag(link, max_force=hold)
-            self.tether_error = teth.angle_estimate() - st.pos
+            # Read only where it matters: the bias is (1 - vis) x this, the attribution needs
+            # it only while the cable touches the scene.
+            if vis < 1.0 or touching:
+                self.tether_error = teth.angle_estimate() - st.pos
+            else:
+                self.tether_error = _ZERO3
         self.n_contacts = len(touching)
         if touching:
             self.contact_time += self.dt_ctrl
