@@ -4,7 +4,7 @@ tasks: [green, red]
 methods: [risk_aware_learned, risk_aware_default, additive, shortest, rl, rl_stochastic, rl_per_task]
 trials: 200
 seed: 1000
-fit_run: runs/interaction   # python training/fit_risk.py --config configs/fit_interaction.yaml
+fit_run: runs/default       # python training/fit_risk.py (the main job: six elements + interaction)
 rl_run: runs/rl
 rl_task_runs:      # rl_per_task: agents trained on one task each
   green: runs/rl_green   # python training/train_rl.py --out runs/rl_green "tasks=[green]"

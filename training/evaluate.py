@@ -71,9 +71,10 @@ class EvalConfig:
     """Trials (episodes) per method and task."""
     seed: int = 1000
     """Root seed of the trials (distinct from the training seeds); see ``task_seeds``."""
-    fit_run: str = "runs/interaction"
-    """fit_risk.py output folder (model.pt) of the learned r_k: by default the run of
-    ``configs/fit_interaction.yaml`` (six elements + the interaction element)."""
+    fit_run: str = "runs/default"
+    """fit_risk.py output folder (model.pt) of the learned r_k: by default the main job's
+    (``python training/fit_risk.py``: six elements + the interaction element);
+    ``runs/interaction`` is the same model on five times the training paths."""
     rl_run: str = "runs/rl"
     """train_rl.py output folder (model.zip, train.json) of the agent of all tasks."""
     rl_task_runs: dict[str, str] = field(default_factory=lambda: {"green": "runs/rl_green", "red": "runs/rl_red"})
