@@ -71,52 +71,104 @@ class CascadedPID:
         self.dt = float(dt)
         self.kp, self.ki, self.kd = (np.asarray(v, float) for v in (gains.pos_kp, gains.pos_ki, gains.pos_kd))
         self.akp, self.akd = np.asarray(gains.att_kp, float), np.asarray(gains.att_kd, float)
+        # Per-axis float triples of the same values, for the float arithmetic of compute().
+        self._kp, self._ki, self._kd = (tuple(np.broadcast_to(v, 3).tolist()) for v in (self.kp, self.ki, self.kd))
+        self._akp, self._akd = (tuple(np.broadcast_to(v, 3).tolist()) for v in (self.akp, self.akd))
+        self._inertia = tuple(np.broadcast_to(self.inertia, 3).tolist())
+        self._max_torque = tuple(np.broadcast_to(self.max_torque, 3).tolist())
+        self._fz_min = 0.1 * self.mass * GRAVITY
+        self._tan_tilt = float(np.tan(self.g.max_tilt))
+        self._yaw, self._x_c = 0.0, (float(np.cos(0.0)), float(np.sin(0.0)), 0.0)
         self.reset()
 
     def reset(self) -> None:
-        self.integral = np.zeros(3)
+        self._integral = (0.0, 0.0, 0.0)
+
+    @property
+    def integral(self) -> np.ndarray:
+        """Integral of the position error [m s], world frame."""
+        return np.array(self._integral)
 
     def compute(self, pos, vel, rot: np.ndarray, omega_body, ref_pos, ref_vel=None, ref_acc=None, yaw: float = 0.0) -> ControlOutput:
         """One control update.
 
         Parameters
         ----------
-        pos, vel : (3,) arrays
+        pos, vel : (3,) sequences
             Estimated position [m] and velocity [m/s] in the world frame.
         rot : (3, 3) array
             Attitude, body -> world.
-        omega_body : (3,) array
+        omega_body : (3,) sequence
             Angular velocity [rad/s] in the body frame.
-        ref_pos, ref_vel, ref_acc : (3,) arrays
+        ref_pos, ref_vel, ref_acc : (3,) sequences
             Reference position, velocity and acceleration (feed-forward).
         yaw : float
             Desired heading [rad].
+
+        The element-wise parts run on Python floats (the same IEEE operations, in the same
+        order, as on arrays: bit-identical and a few times faster for 3-vectors); the dot
+        products and matrix products stay numpy calls, because numpy's BLAS evaluates them
+        with fused multiply-adds, which plain float arithmetic would not reproduce.
         """
-        ref_vel = np.zeros(3) if ref_vel is None else np.asarray(ref_vel, float)
-        ref_acc = np.zeros(3) if ref_acc is None else np.asarray(ref_acc, float)
-        e = np.asarray(ref_pos, float) - np.asarray(pos, float)
-        lim = self.g.integral_limit
-        self.integral = np.minimum(np.maximum(self.integral + e * self.dt, -lim), lim)
-        acc = self.kp * e + self.ki * self.integral + self.kd * (ref_vel - np.asarray(vel, float)) + ref_acc
-        force = self.mass * (acc + np.array([0.0, 0.0, GRAVITY]))
+        px, py, pz = _floats(pos)
+        vx, vy, vz = _floats(vel)
+        rx, ry, rz = _floats(ref_pos)
+        rvx, rvy, rvz = (0.0, 0.0, 0.0) if ref_vel is None else _floats(ref_vel)
+        rax, ray, raz = (0.0, 0.0, 0.0) if ref_acc is None else _floats(ref_acc)
+        dt, lim = self.dt, self.g.integral_limit
+        ex, ey, ez = rx - px, ry - py, rz - pz
+        ix, iy, iz = self._integral
+        ix = min(max(ix + ex * dt, -lim), lim)
+        iy = min(max(iy + ey * dt, -lim), lim)
+        iz = min(max(iz + ez * dt, -lim), lim)
+        self._integral = (ix, iy, iz)
+        (kpx, kpy, kpz), (kix, kiy, kiz), (kdx, kdy, kdz) = self._kp, self._ki, self._kd
+        m = self.mass
+        fx = m * ((kpx * ex + kix * ix + kdx * (rvx - vx) + rax) + 0.0)
+        fy = m * ((kpy * ey + kiy * iy + kdy * (rvy - vy) + ray) + 0.0)
+        fz = m * ((kpz * ez + kiz * iz + kdz * (rvz - vz) + raz) + GRAVITY)
         # Tilt limit: keep the vertical component, shrink the horizontal one.
-        fz = max(force[2], 0.1 * self.mass * GRAVITY)
-        fh = force[:2]
-        hmax = fz * np.tan(self.g.max_tilt)
-        nh = float(np.hypot(*fh))
+        fz = max(fz, self._fz_min)
+        hmax = fz * self._tan_tilt
+        nh = float(np.hypot(fx, fy))
         if nh > hmax:
-            fh = fh * (hmax / nh)
-        force = np.array([fh[0], fh[1], fz])
-        z_d = force / math.sqrt(float(force @ force))
-        x_c = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-        y_d = _cross(z_d, x_c)
-        y_d /= math.sqrt(float(y_d @ y_d))
-        x_d = _cross(y_d, z_d)
-        rot_d = np.array([x_d, y_d, z_d]).T
+            s = hmax / nh
+            fx, fy = fx * s, fy * s
+        force = np.array((fx, fy, fz))
+        n = math.sqrt(float(force @ force))
+        zx, zy, zz = fx / n, fy / n, fz / n
+        cx, cy, cz = self._heading(yaw)
+        yx, yy, yzz = zy * cz - zz * cy, zz * cx - zx * cz, zx * cy - zy * cx
+        y_d = np.array((yx, yy, yzz))
+        n = math.sqrt(float(y_d @ y_d))
+        yx, yy, yzz = yx / n, yy / n, yzz / n
+        x_d = (yy * zz - yzz * zy, yzz * zx - yx * zz, yx * zy - yy * zx)
+        rot_d = np.array([x_d, (yx, yy, yzz), (zx, zy, zz)]).T
         thrust = min(max(float(force @ rot[:, 2]), 0.0), self.max_thrust)
-        err = rot_d.T @ rot - rot.T @ rot_d
-        e_r = 0.5 * np.array([err[2, 1], err[0, 2], err[1, 0]])
-        w = np.asarray(omega_body, float)
-        torque = self.inertia * (-self.akp * e_r - self.akd * w) + _cross(w, self.inertia * w)
-        torque = np.minimum(np.maximum(torque, -self.max_torque), self.max_torque)
-        return ControlOutput(thrust, torque, math.acos(min(max(float(z_d[2]), -1.0), 1.0)))
+        err = (rot_d.T @ rot - rot.T @ rot_d).tolist()
+        erx, ery, erz = 0.5 * err[2][1], 0.5 * err[0][2], 0.5 * err[1][0]
+        wx, wy, wz = _floats(omega_body)
+        (jx, jy, jz), (ax, ay, az), (dx, dy, dz) = self._inertia, self._akp, self._akd
+        jwx, jwy, jwz = jx * wx, jy * wy, jz * wz
+        tx = jx * (-ax * erx - dx * wx) + (wy * jwz - wz * jwy)
+        ty = jy * (-ay * ery - dy * wy) + (wz * jwx - wx * jwz)
+        tz = jz * (-az * erz - dz * wz) + (wx * jwy - wy * jwx)
+        (mx, my, mz) = self._max_torque
+        torque = np.array((min(max(tx, -mx), mx), min(max(ty, -my), my), min(max(tz, -mz), mz)))
+        return ControlOutput(thrust, torque, math.acos(min(max(zz, -1.0), 1.0)))
+
+    def _heading(self, yaw: float) -> tuple[float, float, float]:
+        """The desired body x axis of heading ``yaw`` (numpy's cos/sin, cached)."""
+        if yaw != self._yaw:
+            self._yaw, self._x_c = yaw, (float(np.cos(yaw)), float(np.sin(yaw)), 0.0)
+        return self._x_c
+
+
+def _floats(v) -> tuple[float, float, float]:
+    """A 3-vector as three Python floats."""
+    if isinstance(v, tuple):
+        return v
+    if isinstance(v, np.ndarray):
+        return tuple(v.tolist())
+    x, y, z = v
+    return float(x), float(y), float(z)

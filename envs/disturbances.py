@@ -62,15 +62,18 @@ __all__ = ["Disturbances", "DisturbanceSample"]
 GRAVITY = 9.81
 
 
+Vec3 = tuple[float, float, float]
+
+
 @dataclass
 class DisturbanceSample:
-    force: np.ndarray
+    force: Vec3
     """Disturbance force [N], world."""
-    torque: np.ndarray
+    torque: Vec3
     """Disturbance torque [N m], world."""
-    loc_error: np.ndarray
+    loc_error: Vec3
     """Position estimate error [m] (estimate - truth)."""
-    vel_error: np.ndarray
+    vel_error: Vec3
     """Velocity estimate error [m/s]."""
     turbulence_std: float
     """Current turbulent force std [N] (diagnostics)."""
@@ -85,6 +88,12 @@ class Disturbances:
     mass, radius : float
         UAV mass [kg] and radius [m].
     rng : numpy.random.Generator
+
+    The processes are float triples: the simulator steps them 48 times a simulated second,
+    and three Python floats cost a fraction of a 3-array's per-operation overhead with the
+    same IEEE arithmetic. One step draws its 15 standard normals in one call, in the order
+    turbulence force, turbulence torque, sway, localisation, velocity noise (the same stream
+    as five draws of three).
     """
 
     def __init__(self, cfg: DisturbanceConfig, mass: float, radius: float, rng: np.random.Generator):
@@ -92,14 +101,27 @@ class Disturbances:
         self.mg = mass * GRAVITY
         self.radius = radius
         self.rng = rng
-        self.turb = np.zeros(3)
-        self.sway = np.zeros(3)
-        self.turb_t = np.zeros(3)
-        self.loc = np.zeros(3)
-        self.bias = np.zeros(3)
+        self._turb = self._sway = self._turb_t = self._loc = self._bias = (0.0, 0.0, 0.0)
+        self._decay: dict[float, tuple[float, float, float, float]] = {}
+
+    turb = property(lambda self: np.array(self._turb), doc="Turbulent force [N], world.")
+    sway = property(lambda self: np.array(self._sway), doc="Cable sway force [N], world.")
+    turb_t = property(lambda self: np.array(self._turb_t), doc="Turbulent torque [N m], world.")
+    loc = property(lambda self: np.array(self._loc), doc="Localisation noise [m] (without the tether bias).")
+    bias = property(lambda self: np.array(self._bias), doc="Tether-angle bias of the position estimate [m].")
+
+    def _ou_coefficients(self, dt: float) -> tuple[float, float, float, float]:
+        """``a = exp(-dt / tau)`` and ``sqrt(1 - a^2)`` of the turbulence and the localisation."""
+        out = self._decay.get(dt)
+        if out is None:
+            a = np.exp(-dt / self.cfg.turbulence_tau)
+            b = np.exp(-dt / self.cfg.loc_tau)
+            out = (float(a), float(np.sqrt(1 - a * a)), float(b), float(np.sqrt(1 - b * b)))
+            self._decay[dt] = out
+        return out
 
     def step(self, dt: float, clearance: float, gap_width: float, visibility: float,
-             tether_length: float, to_anchor: np.ndarray, tether_error: np.ndarray | None = None) -> DisturbanceSample:
+             tether_length: float, to_anchor, tether_error=None) -> DisturbanceSample:
         """Advance all processes by ``dt`` and return the current disturbance.
 
         Parameters
@@ -112,9 +134,9 @@ class Disturbances:
             Share [0, 1] of unobstructed camera rays to the UAV.
         tether_length : float
             Paid-out tether [m] (0 without tether).
-        to_anchor : (3,) array
+        to_anchor : (3,) sequence
             Unit vector from the UAV to the anchor (direction of the spool tension).
-        tether_error : (3,) array or None
+        tether_error : (3,) sequence or None
             Error [m] of the tether-angle estimate of the simulated cable
             (:meth:`envs.tether.Tether.angle_estimate` minus the true position). The fused
             estimate leans on the tether as far as the camera is occluded, so its bias is
@@ -126,17 +148,31 @@ class Disturbances:
             + c.turbulence_wall * np.exp(-max(clearance, 0.0) / c.wall_scale)
             + c.turbulence_gap * np.exp(-max(gap_width - 2 * self.radius, 0.0) / c.gap_scale)
         )
-        self.turb = self._ou(self.turb, sigma, c.turbulence_tau, dt)
-        self.turb_t = self._ou(self.turb_t, c.torque_ratio * sigma, c.turbulence_tau, dt)
-        self.sway = self._ou(self.sway, self.mg * c.turbulence_level * c.tether_sway * tether_length, c.turbulence_tau, dt)
-        sig_loc = (c.loc_noise_base + c.loc_noise_vis * (1.0 - min(max(float(visibility), 0.0), 1.0))
-                   + c.loc_noise_range * tether_length)
-        self.loc = self._ou(self.loc, sig_loc, c.loc_tau, dt)
+        a, sa, b, sb = self._ou_coefficients(dt)
+        z = self.rng.standard_normal(15).tolist()
+        s = sigma * sa
+        self._turb = (a * self._turb[0] + s * z[0], a * self._turb[1] + s * z[1], a * self._turb[2] + s * z[2])
+        s = c.torque_ratio * sigma * sa
+        t = self._turb_t
+        self._turb_t = (a * t[0] + s * z[3], a * t[1] + s * z[4], a * t[2] + s * z[5])
+        s = self.mg * c.turbulence_level * c.tether_sway * tether_length * sa
+        w = self._sway
+        self._sway = (a * w[0] + s * z[6], a * w[1] + s * z[7], a * w[2] + s * z[8])
+        vis = min(max(float(visibility), 0.0), 1.0)
+        s = (c.loc_noise_base + c.loc_noise_vis * (1.0 - vis) + c.loc_noise_range * tether_length) * sb
+        q = self._loc
+        self._loc = (b * q[0] + s * z[9], b * q[1] + s * z[10], b * q[2] + s * z[11])
         if tether_error is not None:
-            self.bias = (1.0 - min(max(float(visibility), 0.0), 1.0)) * np.asarray(tether_error, float)
-        vel_err = self.rng.normal(scale=c.vel_noise, size=3)
-        pull = c.tether_pull * tether_length * np.asarray(to_anchor, float)
-        return DisturbanceSample(self.turb + self.sway + pull, self.turb_t.copy(), self.loc + self.bias, vel_err, sigma)
+            ex, ey, ez = tether_error
+            self._bias = ((1.0 - vis) * ex, (1.0 - vis) * ey, (1.0 - vis) * ez)
+        vn = c.vel_noise
+        vel_err = (0.0 + vn * z[12], 0.0 + vn * z[13], 0.0 + vn * z[14])
+        k = c.tether_pull * tether_length
+        ux, uy, uz = to_anchor
+        u, w = self._turb, self._sway
+        force = (u[0] + w[0] + k * ux, u[1] + w[1] + k * uy, u[2] + w[2] + k * uz)
+        q, e = self._loc, self._bias
+        return DisturbanceSample(force, self._turb_t, (q[0] + e[0], q[1] + e[1], q[2] + e[2]), vel_err, float(sigma))
 
     def snag_starts(self, touching: list[int], snagged, dt: float) -> list[tuple[int, float]]:
         """Touching links that catch this step (hazard ``snag_rate`` per
@@ -149,7 +185,3 @@ class Disturbances:
             if link not in snagged and self.rng.random() < p_snag:
                 out.append((link, self.cfg.snag_hold * self.rng.exponential()))
         return out
-
-    def _ou(self, x: np.ndarray, sigma: float, tau: float, dt: float) -> np.ndarray:
-        a = np.exp(-dt / tau)
-        return a * x + sigma * np.sqrt(1 - a * a) * self.rng.normal(size=3)

@@ -18,7 +18,7 @@ move nothing, while the vehicle's tilt limit allows g tan(0.5 rad) = 5.4 m/s^2. 
 turn at speed overshoots the corner, and a longer (faster) move overshoots further and
 drags the cable faster; nothing here reads a turn angle or a move length.
 
-Pure numpy on 3-vectors; the simulator steps it once per control step.
+Pure Python floats on 3-vectors; the simulator steps it once per control step.
 """
 
 from __future__ import annotations
@@ -47,16 +47,28 @@ class LegReference:
         self.move_time = float(move_time)
         self.tau = float(tau)
         self.k = 1.0 / (4.0 * self.tau)
-        self.p = np.array(position, float)
-        self.v = np.zeros(3)
-        self.a = self.p.copy()
-        self.b = self.p.copy()
+        # 3-vectors as float triples: the same IEEE operations as on arrays, several times
+        # cheaper per step (the simulator steps this 48 times a simulated second).
+        self._p = _triple(position)
+        self._v = (0.0, 0.0, 0.0)
+        self._a = self._p
+        self._b = self._p
         self.t = self.move_time  # parked
+
+    @property
+    def p(self) -> np.ndarray:
+        """Setpoint position [m], world."""
+        return np.array(self._p)
+
+    @property
+    def v(self) -> np.ndarray:
+        """Setpoint velocity [m/s], world."""
+        return np.array(self._v)
 
     def start_leg(self, a, b) -> None:
         """Begin the leg ``a -> b`` [m] now (the carrot jumps to ``a``; the setpoint does not)."""
-        self.a = np.array(a, float)
-        self.b = np.array(b, float)
+        self._a = _triple(a)
+        self._b = _triple(b)
         self.t = 0.0
 
     @property
@@ -64,16 +76,29 @@ class LegReference:
         """True once the carrot has reached the end of the leg."""
         return self.t >= self.move_time
 
-    def step(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def step(self, dt: float) -> tuple[tuple, tuple, tuple]:
         """Advance by ``dt`` [s]; returns setpoint position [m], velocity [m/s] and the
-        acceleration [m/s^2] it was advanced with (the controller's feed-forward)."""
+        acceleration [m/s^2] it was advanced with (the controller's feed-forward), each a
+        float triple, world frame."""
         # The carrot at the start of the step, the setpoint advanced semi-implicitly: in
         # straight flight both move by v_c dt, so the setpoint stays on the carrot.
-        s = self.t / self.move_time
-        c = self.a + s * (self.b - self.a)
-        v_c = (self.b - self.a) / self.move_time if s < 1.0 else np.zeros(3)
-        acc = (v_c + self.k * (c - self.p) - self.v) / self.tau
-        self.v = self.v + acc * dt
-        self.p = self.p + self.v * dt
-        self.t = min(self.t + dt, self.move_time)
-        return self.p.copy(), self.v.copy(), acc
+        T, k, tau = self.move_time, self.k, self.tau
+        s = self.t / T
+        moving = s < 1.0
+        out_p, out_v, out_a = [], [], []
+        for a, b, p, v in zip(self._a, self._b, self._p, self._v):
+            c = a + s * (b - a)
+            v_c = (b - a) / T if moving else 0.0
+            acc = (v_c + k * (c - p) - v) / tau
+            v = v + acc * dt
+            out_p.append(p + v * dt)
+            out_v.append(v)
+            out_a.append(acc)
+        self._p, self._v = tuple(out_p), tuple(out_v)
+        self.t = min(self.t + dt, T)
+        return self._p, self._v, tuple(out_a)
+
+
+def _triple(v) -> tuple[float, float, float]:
+    x, y, z = np.asarray(v, float).tolist()
+    return x, y, z

@@ -10,6 +10,7 @@ anywhere in the cell without touching anything. Cells are ``risk.OccupancyGrid``
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -208,10 +209,60 @@ class Scene:
 
     # -- geometry queries ----------------------------------------------------------------------
     def clearance(self, point) -> float:
-        """Distance [m] from a world point to the nearest box surface (0 inside)."""
+        """Distance [m] from a world point to the nearest box surface (0 inside).
+
+        Inside the grid only the boxes that can be nearest to the point's cell are measured
+        (:attr:`_near_boxes`), on floats; the result is the same number as the full
+        vectorised test over all boxes (:meth:`_clearance_all`), which serves points
+        outside the grid."""
+        x, y, z = point if isinstance(point, tuple) else (float(v) for v in point)
+        g = self.cfg.grid
+        res, (ox, oy, oz) = g.resolution, g.origin
+        i, j, k = math.floor((x - ox) / res), math.floor((y - oy) / res), math.floor((z - oz) / res)
+        near = self._near_boxes
+        nx, ny, nz = len(near), len(near[0]), len(near[0][0])
+        if not (0 <= i < nx and 0 <= j < ny and 0 <= k < nz):
+            return self._clearance_all(point)
+        best = math.inf
+        for lx, ly, lz, hx, hy, hz in near[i][j][k]:
+            dx = max(0.0, max(lx - x, x - hx))
+            dy = max(0.0, max(ly - y, y - hy))
+            dz = max(0.0, max(lz - z, z - hz))
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 < best:
+                best = d2
+        return math.sqrt(best)
+
+    def _clearance_all(self, point) -> float:
         q = np.asarray(point, float)
         gap = np.maximum(0.0, np.maximum(self.lo - q, q - self.hi))
         return float(np.sqrt((gap**2).sum(axis=1)).min())
+
+    @cached_property
+    def _near_boxes(self) -> list:
+        """Per grid cell, the boxes (as ``(lo, hi)`` float 6-tuples) that can hold the nearest
+        surface of a point in the cell: those whose distance to the cell's cube is at most
+        the smallest farthest-corner distance of any box (plus 1 um for rounding). Any point
+        of the cell is within that bound of the box attaining it, so no other box can be
+        nearest; the minimum over these is the minimum over all."""
+        g = self.cfg.grid
+        res = g.resolution
+        origin = np.asarray(g.origin, float)
+        shape = tuple(int(round(s / res)) for s in g.size)
+        axes = [origin[a] + np.arange(shape[a]) * res for a in range(3)]
+        cl = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 1, 3)  # cell lower corners
+        lo, hi = self.lo[None], self.hi[None]
+        d_min = np.sqrt((np.maximum(0.0, np.maximum(lo - (cl + res), cl - hi)) ** 2).sum(-1))
+        corners = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)], float) * res
+        d_max = np.zeros_like(d_min)
+        for off in corners:
+            q = cl + off
+            d_max = np.maximum(d_max, np.sqrt((np.maximum(0.0, np.maximum(lo - q, q - hi)) ** 2).sum(-1)))
+        bound = d_max.min(axis=1, keepdims=True) + 1e-6
+        boxes = [tuple(b.lo.tolist()) + tuple(b.hi.tolist()) for b in self.boxes]
+        flat = [[boxes[n] for n in np.flatnonzero(row)] for row in d_min <= bound]
+        return [[flat[(a * shape[1] + b) * shape[2]:(a * shape[1] + b + 1) * shape[2]] for b in range(shape[1])]
+                for a in range(shape[0])]
 
     def kind_at(self, point, radius: float) -> str | None:
         """Kind of the nearest box within ``radius`` of ``point`` (None if none)."""

@@ -44,6 +44,7 @@ RAY_DIRECTIONS: np.ndarray = np.array(_d)
 """(14, 3) unit directions of the UAV's range rays: +-x, +-y, +-z, then the 8 diagonals."""
 RAY_RANGE = 2.0
 _RAY_VECTORS = RAY_RANGE * RAY_DIRECTIONS
+_RAY_LIST = [tuple(v) for v in _RAY_VECTORS.tolist()]
 _CAMERA_OFFSETS = np.array([[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 """(7, 3) camera ray targets on the UAV, in units of its radius: centre, then +-x, +-y, +-z."""
 _ZERO3 = np.zeros(3)
@@ -90,6 +91,8 @@ class StairSim:
             raise ValueError("sim.control_hz must divide sim.physics_hz")
         self.dt_ctrl = 1.0 / cfg.sim.control_hz
         self._camera_targets = _CAMERA_OFFSETS * cfg.uav.radius
+        self._camera_list = [tuple(v) for v in self._camera_targets.tolist()]
+        self._camera_from = [self.scene.camera.tolist()] * len(self._camera_list)
         self.physics_steps = 0
         self.time = 0.0
         self.contact_time = 0.0  # [s] with a tether link touching the scene, since reset
@@ -112,9 +115,9 @@ class StairSim:
         cfg, c = self.cfg, self.client
         p.resetSimulation(physicsClientId=c)
         p.setGravity(0, 0, -9.81, physicsClientId=c)
-        p.setTimeStep(1.0 / cfg.sim.physics_hz, physicsClientId=c)
+        p.setTimeStep(self.n_sub * (1.0 / cfg.sim.physics_hz), physicsClientId=c)
         p.setPhysicsEngineParameter(
-            numSolverIterations=cfg.sim.solver_iterations, deterministicOverlappingPairs=1, physicsClientId=c
+            numSolverIterations=cfg.sim.solver_iterations, deterministicOverlappingPairs=1, numSubSteps=self.n_sub, physicsClientId=c
         )
         self.bodies = build_bodies(self.scene, c, visual=self.visual, clutter_margin=cfg.disturbances.rail_clutter)
         self.env_ids = set(self.bodies.kind_of)
@@ -146,8 +149,7 @@ class StairSim:
             p.resetBaseVelocity(self.uav.body, [0, 0, 0], [0, 0, 0], physicsClientId=c)
             if self.tether is not None:
                 self.tether.update(start, self.dt_ctrl)
-            for _ in range(self.n_sub):
-                p.stepSimulation(physicsClientId=c)
+            p.stepSimulation(physicsClientId=c)
         self.physics_steps = 0
         self.detector.start_move()
         return self._hover(start, cfg.sim.start_hold)
@@ -185,51 +187,60 @@ class StairSim:
     def _hover(self, b: np.ndarray, duration: float) -> str | None:
         """Hold the setpoint at ``b`` for ``duration`` [s] (the hover at s_0)."""
         t = 0.0
+        b, zero = tuple(np.asarray(b, float).tolist()), (0.0, 0.0, 0.0)
         while t < duration:
-            reason = self._control_step(b, np.zeros(3), np.zeros(3))
+            reason = self._control_step(b, zero, zero)
             if reason is not None:
                 return reason
             t += self.dt_ctrl
         return None
 
     # -- one control step ----------------------------------------------------------------------
-    def _sense(self, st: UAVState) -> tuple[float, float, float]:
+    def _sense(self, pos: tuple[float, float, float]) -> tuple[float, float, float]:
         """Clearance [m], narrowest gap [m] and camera visibility [0, 1] (share of 7 rays from
-        the camera to the UAV centre and +-radius along each axis) from the real scene."""
-        r = self.cfg.uav.radius
-        pos = st.pos
-        cam = self.scene.camera
-        offs = self._camera_targets
-        hits = p.rayTestBatch([pos.tolist()] * len(RAY_DIRECTIONS), (pos + _RAY_VECTORS).tolist(),
+        the camera to the UAV centre and +-radius along each axis) from the real scene, at
+        the true position ``pos`` [m]. Sets :attr:`ranges`."""
+        x, y, z = pos
+        here = [x, y, z]
+        hits = p.rayTestBatch([here] * len(_RAY_LIST), [[x + a, y + b, z + c] for a, b, c in _RAY_LIST],
                               collisionFilterMask=GROUP_ENV, physicsClientId=self.client)
-        self.ranges = np.array([h[2] if h[0] >= 0 else 1.0 for h in hits]) * RAY_RANGE
+        r = [(h[2] if h[0] >= 0 else 1.0) * RAY_RANGE for h in hits]
+        self.ranges = np.array(r)
         # Camera -> UAV: walls occlude, and so do railings grown by the tracker's clutter margin.
-        hits = p.rayTestBatch([cam.tolist()] * len(offs), (pos + offs).tolist(),
+        hits = p.rayTestBatch(self._camera_from, [[x + a, y + b, z + c] for a, b, c in self._camera_list],
                               collisionFilterMask=GROUP_ENV | GROUP_CLUTTER, physicsClientId=self.client)
         visibility = sum(h[0] < 0 or h[2] >= 0.999 for h in hits) / len(hits)
-        gap = min(self.ranges[i] + self.ranges[j] for i, j in _OPPOSITE_PAIRS)
-        clearance = self.scene.clearance(pos) - r
+        gap = min(r[i] + r[j] for i, j in _OPPOSITE_PAIRS)
+        clearance = self.scene.clearance(pos) - self.cfg.uav.radius
         return clearance, gap, visibility
 
     def _control_step(self, ref_pos, ref_vel, ref_acc) -> str | None:
+        """One control period: sense, disturb, control, step the physics, detect failures.
+
+        Element-wise 3-vector arithmetic runs on Python floats (bit-identical to arrays and
+        several times cheaper at this size); dot products stay numpy calls (BLAS fuses their
+        multiply-adds, which floats would not reproduce)."""
         c = self.client
         st = self.uav.state()
         self.state = st
-        clearance, gap, vis = self._sense(st)
+        pos = tuple(st.pos.tolist())
+        clearance, gap, vis = self._sense(pos)
         teth = self.tether
         touching: list[int] = []
         contacts = p.getContactPoints(physicsClientId=c)
         uav_kinds: set[str] = set()
+        uav = self.uav.body
         for cp in contacts:
             a, b = cp[1], cp[2]
-            if a == self.uav.body or b == self.uav.body:
-                other = b if a == self.uav.body else a
+            if a == uav or b == uav:
+                other = b if a == uav else a
                 if other in self.env_ids:
                     uav_kinds.add("railing" if other in self.railing_ids else "wall")
         if teth is not None:
             touching = teth.contacts(contacts, self.env_ids)
-            for link in teth.slipped(self.cfg.disturbances.snag_slip):
-                teth.release(link)
+            if teth.pins:
+                for link in teth.slipped(self.cfg.disturbances.snag_slip):
+                    teth.release(link)
             for link, hold in self.dist.snag_starts(touching, teth.snags, self.dt_ctrl):
                 teth.snag(link, max_force=hold)
             # Read only where it matters: the bias is (1 - vis) x this, the attribution needs
@@ -243,23 +254,27 @@ class StairSim:
             self.contact_time += self.dt_ctrl
             self.link_seconds += self.n_contacts * self.dt_ctrl
         to_anchor = self.scene.anchor - st.pos
-        to_anchor /= max(math.sqrt(float(to_anchor @ to_anchor)), 1e-9)
+        n = max(math.sqrt(float(to_anchor @ to_anchor)), 1e-9)
+        ux, uy, uz = to_anchor.tolist()
         tl = teth.length if teth is not None else 0.0
-        dist = self.dist.step(self.dt_ctrl, clearance, gap, vis, tl, to_anchor,
-                              tether_error=self.tether_error if teth is not None else None)
-        self._fixes.append(st.pos)
-        self.est_pos = self._fixes[0] + dist.loc_error
-        self.est_vel = st.vel + dist.vel_error
-        out = self.ctrl.compute(self.est_pos, self.est_vel, st.rot, st.omega_body, ref_pos, ref_vel, ref_acc)
+        dist = self.dist.step(self.dt_ctrl, clearance, gap, vis, tl, (ux / n, uy / n, uz / n),
+                              tether_error=self.tether_error.tolist() if teth is not None else None)
+        self._fixes.append(pos)
+        (fx, fy, fz), (lx, ly, lz) = self._fixes[0], dist.loc_error
+        est_pos = (fx + lx, fy + ly, fz + lz)
+        (vx, vy, vz), (wx, wy, wz) = st.vel.tolist(), dist.vel_error
+        est_vel = (vx + wx, vy + wy, vz + wz)
+        self.est_pos, self.est_vel = np.array(est_pos), np.array(est_vel)
+        out = self.ctrl.compute(est_pos, est_vel, st.rot, st.omega_body, ref_pos, ref_vel, ref_acc)
         self.uav.set_command(out.thrust, out.torque, st, dist.force, dist.torque)
         if teth is not None:
-            teth.update(st.pos, self.dt_ctrl)
-        for _ in range(self.n_sub):
-            self.uav.apply()
-            p.stepSimulation(physicsClientId=c)
+            teth.update(pos, self.dt_ctrl)
+        self.uav.apply()
+        p.stepSimulation(physicsClientId=c)
         self.physics_steps += self.n_sub
         self.time += self.dt_ctrl
-        dr = st.pos - ref_pos
+        rx, ry, rz = ref_pos
+        dr = np.array((pos[0] - rx, pos[1] - ry, pos[2] - rz))
         track = math.sqrt(float(dr @ dr))
         snagged = bool(teth is not None and teth.snags)
         reason = self.detector.update(self.dt_ctrl, uav_kinds, st.tilt, track)

@@ -65,6 +65,7 @@ class Tether:
         self.cfg = cfg
         self.client = client
         self.anchor = np.asarray(anchor, float)
+        self._anchor = tuple(self.anchor.tolist())
         self.uav = uav_body
         L = cfg.link_length
         self.half = L / 2
@@ -142,13 +143,22 @@ class Tether:
         return len(self.links) * self.cfg.link_length + self.e
 
     def update(self, uav_pos, dt: float) -> None:
-        """Pay out / reel in towards the target length (call once per control step)."""
+        """Pay out / reel in towards the target length (call once per control step).
+
+        ``uav_pos`` [m], world. Element-wise arithmetic on floats; the two lengths are numpy
+        dot products (BLAS fuses their multiply-adds; floats would not reproduce them)."""
         L = self.cfg.link_length
-        near = self._end(self.links[0], -1.0)
-        d = near - self.anchor
+        ax, ay, az = self._anchor
+        pos, quat = p.getBasePositionAndOrientation(self.links[0], physicsClientId=self.client)
+        m = p.getMatrixFromQuaternion(quat)
+        k = -1.0 * self.half
+        near = (pos[0] + k * m[2], pos[1] + k * m[5], pos[2] + k * m[8])
+        d = np.array((near[0] - ax, near[1] - ay, near[2] - az))
         e_actual = math.sqrt(float(d @ d))
-        u = d / e_actual if e_actual > 1e-6 else np.array([0.0, 0.0, 1.0])
-        dv = np.asarray(uav_pos) - self.anchor
+        ux, uy, uz = d.tolist()
+        u = (ux / e_actual, uy / e_actual, uz / e_actual) if e_actual > 1e-6 else (0.0, 0.0, 1.0)
+        px, py, pz = uav_pos
+        dv = np.array((px - ax, py - ay, pz - az))
         straight = math.sqrt(float(dv @ dv))
         want = self.target_length(straight) - len(self.links) * L
         rate = self.cfg.reel_rate * dt
@@ -158,16 +168,16 @@ class Tether:
         # e_actual > L: right after a reel-in the next link's near end sits about a link
         # from the anchor, and paying it straight back out would stall the reel-in.
         if (self.e > L or e_actual > 1.25 * L) and len(self.links) < self.cfg.max_links:
-            self._pay_out_link(near, u, max(self.e, e_actual) - L)
+            self._pay_out_link(np.array(near), np.array(u), max(self.e, e_actual) - L)
             return
         if self.e < 0 and len(self.links) > 1:
             self._reel_in_link()
             return
-        self.e = min(max(self.e, 0.0), L)
-        self.w = self.anchor + self.e * u
+        self.e = e = min(max(self.e, 0.0), L)
+        w = [ax + e * u[0], ay + e * u[1], az + e * u[2]]
+        self.w = np.array(w)
         p.changeConstraint(
-            self.anchor_joint, jointChildPivot=self.w.tolist(), maxForce=self.cfg.spool_tension,
-            physicsClientId=self.client,
+            self.anchor_joint, jointChildPivot=w, maxForce=self.cfg.spool_tension, physicsClientId=self.client,
         )
 
     def _pay_out_link(self, near: np.ndarray, u: np.ndarray, e_new: float) -> None:

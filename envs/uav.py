@@ -4,8 +4,9 @@ The airframe is one base body: a sphere of ``uav.radius`` for collisions (rotor 
 the planning grid is inflated by the same radius) with a flat cross as its visual, and
 the configured mass and principal inertia. Rotor dynamics are not modelled: the
 controller's thrust and torques are applied directly, every physics step, with
-``applyExternalForce`` / ``applyExternalTorque`` in WORLD_FRAME (forces at the current
-centre of mass; pybullet clears external forces after each ``stepSimulation``).
+``applyExternalForce`` / ``applyExternalTorque`` in WORLD_FRAME, once per control step
+(forces at the centre of mass; pybullet clears external forces after each
+``stepSimulation``, which runs the control period's physics steps as ``numSubSteps``).
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ class Quadrotor:
         p.setCollisionFilterGroupMask(self.body, -1, GROUP_UAV, GROUP_ENV, physicsClientId=client)
         self._force = np.zeros(3)
         self._torque = np.zeros(3)
+        self._at = list(map(float, position))
 
     def state(self) -> UAVState:
         pos, quat = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
@@ -74,18 +76,25 @@ class Quadrotor:
         return UAVState(np.asarray(pos), np.asarray(vel), rot, rot.T @ np.asarray(omega))
 
     def set_command(self, thrust: float, torque_body, state: UAVState, ext_force=None, ext_torque=None) -> None:
-        """Hold thrust/torques (plus external disturbance force/torque, world) until the next call."""
-        f = state.rot[:, 2] * thrust - self.cfg.drag * state.vel
+        """Hold thrust/torques (plus external disturbance force/torque, world) until the next call.
+
+        The force is element-wise arithmetic on floats (the same operations as on arrays);
+        the body-to-world rotation of the torque stays a numpy product (BLAS)."""
+        (r0, r1, r2), (v0, v1, v2), d = state.rot[:, 2].tolist(), state.vel.tolist(), self.cfg.drag
+        f = [r0 * thrust - d * v0, r1 * thrust - d * v1, r2 * thrust - d * v2]
         t = state.rot @ np.asarray(torque_body, float)
         if ext_force is not None:
-            f = f + ext_force
+            f = [a + b for a, b in zip(f, ext_force)]
         if ext_torque is not None:
             t = t + ext_torque
-        self._force = f.tolist()
+        self._force = f
         self._torque = t.tolist()
+        self._at = state.pos.tolist()
 
     def apply(self) -> None:
-        """Apply the held command for one physics step (call before each stepSimulation)."""
-        pos, _ = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
-        p.applyExternalForce(self.body, -1, self._force, pos, p.WORLD_FRAME, physicsClientId=self.client)
+        """Apply the held command to the next ``stepSimulation`` (pybullet clears external
+        forces after each call; with ``numSubSteps`` the force acts on every substep). The
+        force acts at the centre of mass of the state it was computed from: call this before
+        anything moves the body, as the simulator does."""
+        p.applyExternalForce(self.body, -1, self._force, self._at, p.WORLD_FRAME, physicsClientId=self.client)
         p.applyExternalTorque(self.body, -1, self._torque, p.WORLD_FRAME, physicsClientId=self.client)
