@@ -179,6 +179,8 @@ class Disturbances:
         link), each with its holding force [N] (exponential, mean ``snag_hold``). Whether
         a snag then matters is physics: the pinned cable pulls the UAV through the chain
         until the pull drags the link ``snag_slip`` off its pin."""
+        if not touching:
+            return []
         p_snag = 1.0 - np.exp(-self.cfg.snag_rate * dt)
         out = []
         for link in touching:

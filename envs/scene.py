@@ -224,10 +224,13 @@ class Scene:
         if not (0 <= i < nx and 0 <= j < ny and 0 <= k < nz):
             return self._clearance_all(point)
         best = math.inf
-        for lx, ly, lz, hx, hy, hz in near[i][j][k]:
-            dx = max(0.0, max(lx - x, x - hx))
-            dy = max(0.0, max(ly - y, y - hy))
-            dz = max(0.0, max(lz - z, z - hz))
+        for bound, lx, ly, lz, hx, hy, hz in near[i][j][k]:
+            if bound > best:  # this box and every later one are farther than the best so far
+                break
+            # max(0, lo - x, x - hi), branch by branch (a box has lo <= hi)
+            dx = lx - x if x < lx else (x - hx if x > hx else 0.0)
+            dy = ly - y if y < ly else (y - hy if y > hy else 0.0)
+            dz = lz - z if z < lz else (z - hz if z > hz else 0.0)
             d2 = dx * dx + dy * dy + dz * dz
             if d2 < best:
                 best = d2
@@ -240,27 +243,38 @@ class Scene:
 
     @cached_property
     def _near_boxes(self) -> list:
-        """Per grid cell, the boxes (as ``(lo, hi)`` float 6-tuples) that can hold the nearest
-        surface of a point in the cell: those whose distance to the cell's cube is at most
-        the smallest farthest-corner distance of any box (plus 1 um for rounding). Any point
-        of the cell is within that bound of the box attaining it, so no other box can be
-        nearest; the minimum over these is the minimum over all."""
+        """Per grid cell, the boxes that can hold the nearest surface of a point in the cell:
+        those whose distance to the cell's cube is at most the smallest farthest-corner
+        distance of any box (plus 1 um for rounding). Any point of the cell is within that
+        bound of the box attaining it, so no other box can be nearest; the minimum over
+        these is the minimum over all. Each as ``(lower bound of the squared distance, lo,
+        hi)``, nearest to the cube first, so that a query stops at the first box whose
+        bound exceeds its best."""
         g = self.cfg.grid
         res = g.resolution
         origin = np.asarray(g.origin, float)
         shape = tuple(int(round(s / res)) for s in g.size)
-        axes = [origin[a] + np.arange(shape[a]) * res for a in range(3)]
-        cl = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 1, 3)  # cell lower corners
-        lo, hi = self.lo[None], self.hi[None]
-        d_min = np.sqrt((np.maximum(0.0, np.maximum(lo - (cl + res), cl - hi)) ** 2).sum(-1))
-        corners = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)], float) * res
-        d_max = np.zeros_like(d_min)
-        for off in corners:
-            q = cl + off
-            d_max = np.maximum(d_max, np.sqrt((np.maximum(0.0, np.maximum(lo - q, q - hi)) ** 2).sum(-1)))
+        # Separable per axis: a cube-to-box distance is the root of per-axis squared gaps,
+        # and the farthest corner picks, axis by axis, the end with the larger gap.
+        near2 = far2 = 0.0
+        for a in range(3):
+            lo_c = (origin[a] + np.arange(shape[a]) * res)[:, None]  # cell lower faces
+            blo, bhi = self.lo[:, a], self.hi[:, a]
+            g_near = np.maximum(0.0, np.maximum(blo - (lo_c + res), lo_c - bhi))
+            g_far = np.maximum(np.maximum(blo - lo_c, lo_c - bhi), np.maximum(blo - (lo_c + res), lo_c + res - bhi))
+            g_far = np.maximum(g_far, 0.0)
+            near2 = near2 + _expand(g_near**2, a)
+            far2 = far2 + _expand(g_far**2, a)
+        d_min = np.sqrt(near2).reshape(-1, len(self.boxes))
+        d_max = np.sqrt(far2).reshape(-1, len(self.boxes))
         bound = d_max.min(axis=1, keepdims=True) + 1e-6
         boxes = [tuple(b.lo.tolist()) + tuple(b.hi.tolist()) for b in self.boxes]
-        flat = [[boxes[n] for n in np.flatnonzero(row)] for row in d_min <= bound]
+        # Nearest cube-to-box distance first, each with the square of that distance less
+        # 1 um (a lower bound on the squared distance of any point of the cell to the box).
+        keep = d_min <= bound
+        order = np.argsort(np.where(keep, d_min, np.inf), axis=1, kind="stable").tolist()
+        low = (np.maximum(d_min - 1e-6, 0.0) ** 2).tolist()
+        flat = [[(lw[n],) + boxes[n] for n in row[:k]] for row, lw, k in zip(order, low, keep.sum(axis=1).tolist())]
         return [[flat[(a * shape[1] + b) * shape[2]:(a * shape[1] + b + 1) * shape[2]] for b in range(shape[1])]
                 for a in range(shape[0])]
 
@@ -271,6 +285,13 @@ class Scene:
         d = np.sqrt((gap**2).sum(axis=1))
         i = int(np.argmin(d))
         return self.boxes[i].kind if d[i] <= radius else None
+
+
+def _expand(per_axis: np.ndarray, axis: int) -> np.ndarray:
+    """(n_axis, n_boxes) -> broadcastable (nx, ny, nz, n_boxes) along ``axis``."""
+    shape = [1, 1, 1, per_axis.shape[1]]
+    shape[axis] = per_axis.shape[0]
+    return per_axis.reshape(shape)
 
 
 def build_bodies(scene: Scene, client: int, visual: bool = False, clutter_margin: float = 0.0) -> BodyIds:

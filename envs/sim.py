@@ -50,6 +50,7 @@ _CAMERA_OFFSETS = np.array([[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1,
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
 _OPPOSITE_PAIRS = [(0, 1), (2, 3), (4, 5)] + [(6 + i, 13 - i) for i in range(4)]
+"""Ray index pairs of opposite directions (the gap is the narrowest pair's sum)."""
 
 
 @dataclass
@@ -93,6 +94,7 @@ class StairSim:
         self._camera_targets = _CAMERA_OFFSETS * cfg.uav.radius
         self._camera_list = [tuple(v) for v in self._camera_targets.tolist()]
         self._camera_from = [self.scene.camera.tolist()] * len(self._camera_list)
+        self._anchor = tuple(self.scene.anchor.tolist())
         self.physics_steps = 0
         self.time = 0.0
         self.contact_time = 0.0  # [s] with a tether link touching the scene, since reset
@@ -209,8 +211,9 @@ class StairSim:
         # Camera -> UAV: walls occlude, and so do railings grown by the tracker's clutter margin.
         hits = p.rayTestBatch(self._camera_from, [[x + a, y + b, z + c] for a, b, c in self._camera_list],
                               collisionFilterMask=GROUP_ENV | GROUP_CLUTTER, physicsClientId=self.client)
-        visibility = sum(h[0] < 0 or h[2] >= 0.999 for h in hits) / len(hits)
-        gap = min(r[i] + r[j] for i, j in _OPPOSITE_PAIRS)
+        visibility = len([h for h in hits if h[0] < 0 or h[2] >= 0.999]) / len(hits)
+        # the narrowest of the 7 opposite-ray pairs (_OPPOSITE_PAIRS), written out
+        gap = min(r[0] + r[1], r[2] + r[3], r[4] + r[5], r[6] + r[13], r[7] + r[12], r[8] + r[11], r[9] + r[10])
         clearance = self.scene.clearance(pos) - self.cfg.uav.radius
         return clearance, gap, visibility
 
@@ -253,9 +256,10 @@ class StairSim:
         if touching:
             self.contact_time += self.dt_ctrl
             self.link_seconds += self.n_contacts * self.dt_ctrl
-        to_anchor = self.scene.anchor - st.pos
+        ax, ay, az = self._anchor
+        ux, uy, uz = ax - pos[0], ay - pos[1], az - pos[2]
+        to_anchor = np.array((ux, uy, uz))
         n = max(math.sqrt(float(to_anchor @ to_anchor)), 1e-9)
-        ux, uy, uz = to_anchor.tolist()
         tl = teth.length if teth is not None else 0.0
         dist = self.dist.step(self.dt_ctrl, clearance, gap, vis, tl, (ux / n, uy / n, uz / n),
                               tether_error=self.tether_error.tolist() if teth is not None else None)
