@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 from dataclasses import dataclass
-from multiprocessing import get_context
 
 import numpy as np
 from tqdm import tqdm
@@ -31,8 +30,8 @@ from envs import reference_paths
 from envs.config import StairConfig, load_config
 from envs.scene import Scene
 from envs.trial import TrialRunner
+from training.executor import Executor, tick
 from training.metrics import wilson_interval
-from training.workers import die_with_parent
 
 FEATURES = {name: i for i, name in enumerate(risk.FEATURE_NAMES)}
 
@@ -246,18 +245,13 @@ def profile_config(physics: str | None = None, off=()) -> StairConfig:
     return load_config(overlay=physics, **overrides)
 
 
-_RUNNER: TrialRunner | None = None
-
-
-def _init(cfg: StairConfig) -> None:
-    global _RUNNER
-    die_with_parent()
-    _RUNNER = TrialRunner(cfg)
-
-
-def _fly(job):
-    path, seed = job
-    return _RUNNER.fly_path(path, seed).failure_reason
+def _fly(runner: TrialRunner, jobs: list[tuple[list, int]]) -> list[str | None]:
+    """Failure reasons (None: success) of ``(path, seed)`` jobs."""
+    out = []
+    for path, seed in jobs:
+        out.append(runner.fly_path(path, seed).failure_reason)
+        tick()
+    return out
 
 
 def main(trials: int = 200, workers: int = 2, viewpoint_trials: int | None = None,
@@ -279,10 +273,13 @@ def main(trials: int = 200, workers: int = 2, viewpoint_trials: int | None = Non
     r.close()
     n_of = [viewpoint_trials or trials if fam == "viewpoints" else trials for fam, _, _ in cases]
     jobs = [(path, s) for (_, _, path), n in zip(cases, n_of) for s in range(n)]
-    with get_context("spawn").Pool(workers, initializer=_init, initargs=(cfg,)) as pool:
-        reasons = list(tqdm(pool.imap(_fly, jobs, chunksize=max(1, trials // 8)), total=len(jobs),
-                            desc="failure profile" + (f" (off: {', '.join(off)})" if off else ""), unit="trial",
-                            ))
+    size = max(1, trials // 8)
+    chunks = [jobs[lo : lo + size] for lo in range(0, len(jobs), size)]
+    reasons: list = [None] * len(jobs)
+    with tqdm(total=len(jobs), desc="failure profile" + (f" (off: {', '.join(off)})" if off else ""),
+              unit="trial") as bar, Executor(TrialRunner, (cfg,), workers=workers) as ex:
+        for i, res in ex.run(_fly, chunks, progress=bar):
+            reasons[i * size : i * size + len(res)] = res
     out: dict = {}
     first = np.concatenate([[0], np.cumsum(n_of)])
     for i, (fam, lab, path) in enumerate(cases):

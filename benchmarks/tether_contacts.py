@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from multiprocessing import Pool
 from pathlib import Path
 
 import numpy as np
@@ -39,31 +38,31 @@ import risk
 from envs.trial import TrialRunner
 from training.collect_trials import trial_seed
 from training.evaluate import planning_model
+from training.executor import Executor, tick
 from training.paths import FAMILIES, random_path
-from training.workers import die_with_parent
 
 ROOT = Path(__file__).resolve().parents[1]
 K_CONTACTS = risk.FEATURE_NAMES.index("tether_contacts")
 CHARGED = ("tether_contact", "stuck")
 
 
-def _fly(jobs: list[tuple[list, int]]) -> list[list[tuple[int, float, float, float, str | None]]]:
+def _fly(runner: TrialRunner, jobs: list[tuple[list, int]]) -> list[list[tuple[int, float, float, float, str | None]]]:
     """Per job and reached state s_1, s_2, ...: (cable touching at the end 0/1, move time [s],
     contact time [s], exposure [link s], failure reason or None); the list stops at the
     failing state."""
     out = []
-    with TrialRunner() as runner:
-        sim = runner.sim
-        for cells, seed in jobs:
-            p = runner.scene.grid.check_path(cells)
-            moves = []
-            if sim.reset(p[0], np.random.default_rng(seed)) is None:
-                for cell in p[1:]:
-                    res = sim.fly_to(cell)
-                    moves.append((int(sim.n_contacts > 0), res.time, res.contact_time, res.link_seconds, res.reason))
-                    if res.reason is not None:
-                        break
-            out.append(moves)
+    sim = runner.sim
+    for cells, seed in jobs:
+        p = runner.scene.grid.check_path(cells)
+        moves = []
+        if sim.reset(p[0], np.random.default_rng(seed)) is None:
+            for cell in p[1:]:
+                res = sim.fly_to(cell)
+                moves.append((int(sim.n_contacts > 0), res.time, res.contact_time, res.link_seconds, res.reason))
+                if res.reason is not None:
+                    break
+        out.append(moves)
+        tick()
     return out
 
 
@@ -72,12 +71,11 @@ def fly_all(jobs: list[tuple[list, int]], workers: int, desc: str = "flights") -
     progress bar. Each flight is seeded by its own job, so the chunking does not change it."""
     size = max(1, min(25, -(-len(jobs) // workers)))
     chunks = [jobs[i : i + size] for i in range(0, len(jobs), size)]
-    out: list = []
-    with Pool(workers, initializer=die_with_parent) as pool, tqdm(total=len(jobs), desc=desc, unit="flight") as bar:
-        for res in pool.imap(_fly, chunks):
-            out.extend(res)
-            bar.update(len(res))
-    return out
+    out: list = [None] * len(chunks)
+    with tqdm(total=len(jobs), desc=desc, unit="flight") as bar, Executor(TrialRunner, (), workers=workers) as ex:
+        for i, res in ex.run(_fly, chunks, progress=bar):
+            out[i] = res
+    return [m for res in out for m in res]
 
 
 def agreement(ctx: risk.FeatureContext, paths: list[np.ndarray], flown: list) -> dict:

@@ -34,7 +34,7 @@ from .failure import FailureDetector
 from .flight import LegReference
 from .scene import GROUP_CLUTTER, GROUP_ENV, KIND_RAILING, Scene, build_bodies
 from .tether import Tether
-from .uav import Quadrotor, UAVState
+from .uav import Quadrotor
 
 __all__ = ["StairSim", "MoveResult", "RAY_DIRECTIONS"]
 

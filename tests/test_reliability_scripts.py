@@ -160,15 +160,17 @@ def _alive(pid: int) -> bool:
 
 
 _EVAL_PARENT = """
-import sys, time
-from training import config as C, evaluate
+import sys, threading, time
+sys.path.insert(0, "tests")  # spawned workers inherit it: they import worker_helpers.nap
+from worker_helpers import nap
+from training import evaluate
+from training.executor import Executor
 d, scene = sys.argv[1], sys.argv[2]
-cfg = C.load(evaluate.EvalConfig, None, {"scene": scene})
-ex = evaluate._agent_pool(cfg, f"{d}/model.zip", 2)
-for f in [ex.submit(time.sleep, 0.5) for _ in range(2)]:
-    f.result()  # both workers have run the initializer
-ex.submit(time.sleep, 120)  # one worker busy, the other idle
-print(" ".join(map(str, ex._processes)), flush=True)
+ex = Executor(evaluate._init_agent, (scene, f"{d}/model.zip", 5), workers=2)
+list(ex.run(nap, [0.5, 0.5]))  # both workers have loaded the agent
+threading.Thread(target=lambda: list(ex.run(nap, [120])), daemon=True).start()  # one busy, one idle
+time.sleep(1)
+print(" ".join(map(str, ex._pool._processes)), flush=True)
 time.sleep(120)
 """
 

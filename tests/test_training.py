@@ -418,22 +418,19 @@ def test_rl_episodes_greedy_and_sampled_are_seeded(tmp_path):
     cfg = C.load(train_rl.RLConfig, None, {"total_timesteps": 64, "n_envs": 1, "n_steps": 32,
                                            "batch_size": 16, "checkpoint_every": 0, "max_episode_steps": 6})
     train_rl.main(cfg, out=tmp_path)
-    evaluate._init_agent(str(ROOT / "configs/staircase.yaml"), str(tmp_path / "model.zip"), max_steps=6)
+    agent = evaluate._init_agent(str(ROOT / "configs/staircase.yaml"), str(tmp_path / "model.zip"), max_steps=6)
     goal = (8, 8, 10)
 
     def replay(det):
-        eps = evaluate._episodes([(0, goal, 5, det), (1, goal, 6, det)])
+        eps = evaluate._episodes(agent, [(0, goal, 5, det), (1, goal, 6, det)])
         return [(i, {k: v for k, v in r.items() if k != "inference_seconds"}) for i, r in eps]
 
-    try:
-        for det in (True, False):
-            torch.manual_seed(1)
-            first = replay(det)
-            torch.manual_seed(2)  # another process state: must not matter
-            assert replay(det) == first
-            assert all(len(r["cells"]) >= 2 for _, r in first)  # the agent moved
-    finally:
-        evaluate._AGENT = None
+    for det in (True, False):
+        torch.manual_seed(1)
+        first = replay(det)
+        torch.manual_seed(2)  # another process state: must not matter
+        assert replay(det) == first
+        assert all(len(r["cells"]) >= 2 for _, r in first)  # the agent moved
 
 
 def test_atomic_write_replaces_and_leaves_no_temporary(tmp_path):

@@ -26,10 +26,7 @@ import fcntl
 import json
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +34,7 @@ from tqdm import tqdm
 
 from training import atomic
 from training import config as C
+from training.executor import BACKENDS, Executor, add_arguments, tick
 from training.shards import (
     PLAN_FILE,
     ShardError,
@@ -91,7 +89,13 @@ class CollectConfig:
     shard_trials: int = 100
     """Trials per shard (the unit of atomic writes and of resume)."""
     workers: int = 0
-    """Parallel simulator processes; 0 = number of cores."""
+    """Parallel simulator workers; 0 = the local cores (or a joined Ray cluster's CPUs)."""
+    backend: str = "process"
+    """Where trials fly: ``process`` (local processes) or ``ray`` (a local Ray, or the cluster
+    at ``address``; :mod:`training.executor`). Either gives bit-identical shards."""
+    address: str | None = None
+    """Ray only: ``auto`` or ``HOST:PORT`` of a running cluster (``ray start --head``); None
+    starts a local Ray."""
 
     def validate(self) -> None:
         from training.paths import FAMILIES
@@ -108,6 +112,10 @@ class CollectConfig:
             raise C.ConfigError(f"collect.families: unknown or empty {bad}; known: {FAMILIES}")
         if self.workers < 0:
             raise C.ConfigError("collect.workers must be >= 0 (0 = all cores)")
+        if self.backend not in BACKENDS:
+            raise C.ConfigError(f"collect.backend must be one of {list(BACKENDS)}, got {self.backend!r}")
+        if self.address is not None and self.backend != "ray":
+            raise C.ConfigError(f"collect.address ({self.address!r}) needs collect.backend=ray")
         check_scene(self.scene, self.physics)
 
 
@@ -183,50 +191,53 @@ def risk_elements_default(ctx):
 
 
 # -- worker side ---------------------------------------------------------------------------------
-_RUNNER = None
-
-
-def _init_worker(scene_path: str, physics: str | None = None) -> None:
-    from training.workers import die_with_parent
-
-    die_with_parent()  # first: a worker never outlives the collector, even a SIGKILLed one
-    global _RUNNER
+def make_runner(scene_path: str, physics: str | None = None):
+    """A worker's simulator: a ``TrialRunner`` of the scene file (with the overlay ``physics``)."""
     from envs import TrialRunner, load_config
 
-    _RUNNER = TrialRunner(load_config(scene_path, overlay=physics) if physics else scene_path)
+    return TrialRunner(load_config(scene_path, overlay=physics) if physics else scene_path)
 
 
-def _run_shard(shard_path: str, jobs: list[tuple[int, int, int, int]], cells: dict, meta: dict) -> int:
-    recs = [_RUNNER.fly_path(cells[pid], seed) for _job, pid, _k, seed in jobs]
-    t = Trials.from_records([j[0] for j in jobs], [j[1] for j in jobs], [j[3] for j in jobs], recs)
-    write_shard(Path(shard_path), t, meta)
-    return len(recs)
+def _fly_shard(runner, task: tuple[list, dict]) -> Trials:
+    """The trials of one shard's jobs ``(job, path id, k, seed)``; ``cells`` by path id."""
+    jobs, cells = task
+    recs = []
+    for _job, pid, _k, seed in jobs:
+        recs.append(runner.fly_path(cells[pid], seed))
+        tick()
+    return Trials.from_records([j[0] for j in jobs], [j[1] for j in jobs], [j[3] for j in jobs], recs)
 
 
-def _fly_chunk(jobs: list[tuple[int, list, int]]) -> list[tuple[int, object]]:
-    return [(i, _RUNNER.fly_path(path, seed)) for i, path, seed in jobs]
+def _fly_chunk(runner, jobs: list[tuple[int, list, int]]) -> list[tuple[int, object]]:
+    out = []
+    for i, path, seed in jobs:
+        out.append((i, runner.fly_path(path, seed)))
+        tick()
+    return out
+
+
+def executor(scene: str | Path, workers: int = 0, physics: str | Path | None = None, backend: str = "process",
+             address: str | None = None) -> Executor:
+    """The trial pool of a scene file (:class:`training.executor.Executor` of
+    :func:`make_runner` workers)."""
+    args = (str(resolve(str(scene))), None if physics is None else str(resolve(str(physics))))
+    return Executor(make_runner, args, backend=backend, workers=workers, address=address)
 
 
 def fly_paths(scene: str | Path, jobs: list[tuple[list, int]], workers: int = 0, desc: str = "trials",
-              chunk: int = 20, progress: bool = True, physics: str | Path | None = None) -> list:
-    """Fly ``(path, seed)`` jobs in parallel simulator processes (the scene file with the
+              chunk: int = 20, progress: bool = True, physics: str | Path | None = None,
+              backend: str = "process", address: str | None = None) -> list:
+    """Fly ``(path, seed)`` jobs in parallel simulator workers (the scene file with the
     simulator overlay ``physics``, if given); records in job order."""
-    workers = workers or os.cpu_count() or 1
-    chunks = [[(i, p, s) for i, (p, s) in enumerate(jobs)][lo : lo + chunk] for lo in range(0, len(jobs), chunk)]
+    indexed = [(i, p, s) for i, (p, s) in enumerate(jobs)]
+    chunks = [indexed[lo : lo + chunk] for lo in range(0, len(jobs), chunk)]
     out: list = [None] * len(jobs)
-    bar = tqdm(total=len(jobs), desc=desc, unit="trial", disable=not progress)
-    with ProcessPoolExecutor(max(1, min(workers, len(chunks))), mp_context=get_context("spawn"),
-                             initializer=_init_worker,
-                             initargs=(str(resolve(str(scene))), None if physics is None else str(resolve(str(physics))))) as ex:
-        try:
-            for fut in as_completed([ex.submit(_fly_chunk, c) for c in chunks]):
-                res = fut.result()
-                for i, rec in res:
-                    out[i] = rec
-                bar.update(len(res))
-        except BrokenProcessPool:
-            raise RuntimeError("a trial worker died") from None
-    bar.close()
+    workers = min(workers or os.cpu_count() or 1, max(1, len(chunks)))
+    with tqdm(total=len(jobs), desc=desc, unit="trial", disable=not progress) as bar, \
+            executor(scene, workers, physics, backend, address) as ex:
+        for _, res in ex.run(_fly_chunk, chunks, progress=bar):
+            for i, rec in res:
+                out[i] = rec
     return out
 
 
@@ -296,10 +307,14 @@ def _done_shards(out: Path, plan: ShardPlan, meta: dict) -> set[int]:
     return done
 
 
-def collect(cfg: CollectConfig, resume: bool = True, progress: bool = True, flag: str = "collect.out") -> Path:
+def collect(cfg: CollectConfig, resume: bool = True, progress: bool = True, flag: str = "collect.out",
+            pool: Executor | None = None) -> Path:
     """Collect (or finish collecting) the trials of ``cfg``; returns the output folder.
 
     ``flag`` names the output folder's setting in errors (``--out`` from the command line).
+    ``pool``: an :class:`~training.executor.Executor` to fly on (closed on return); default
+    one of ``cfg.backend`` / ``cfg.workers`` / ``cfg.address``. A worker that dies costs only
+    the shards it was flying: they are flown again.
 
     Raises
     ------
@@ -314,51 +329,39 @@ def collect(cfg: CollectConfig, resume: bool = True, progress: bool = True, flag
     """
     scene = str(check_scene(cfg.scene, cfg.physics))
     physics = None if cfg.physics is None else str(resolve(cfg.physics))
-    out = atomic.prepare_out(resolve(cfg.out), flag=flag)
-    with _folder_lock(out):
-        for stale in stale_temps(out):
-            stale.unlink(missing_ok=True)  # its writer died: the shard is flown again
-        saved = _plan_file(out, cfg, resume)
-        plan = ShardPlan.from_plan(saved)
-        cells = {p["path_id"]: p["cells"] for p in saved["paths"]}
-        meta = {"code_version": code_version(), "collect_hash": C.config_hash(_identity(cfg)), "plan_hash": plan.hash}
-        done = _done_shards(out, plan, meta)
-        todo = [(s, [tuple(int(x) for x in row) for row in jobs]) for s, jobs in enumerate(plan.shards)
-                if s not in done]
-        n_jobs = sum(len(j) for j in plan.shards)
-        workers = cfg.workers or os.cpu_count() or 1
-        bar = tqdm(total=n_jobs, initial=n_jobs - sum(len(j) for _, j in todo), desc="trials", unit="trial",
-                   disable=not progress)
-        if todo:
-            ctx = get_context("spawn")
-            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_init_worker,
-                                     initargs=(scene, physics)) as ex:
-                futs = {
-                    ex.submit(_run_shard, str(out / shard_name(s)), chunk, cells,
-                              meta | {"shard": s, "jobs": [j[0] for j in chunk]}): s
-                    for s, chunk in todo
-                }
-                try:
-                    for fut in as_completed(futs):
-                        bar.update(fut.result())
-                except BrokenProcessPool:
-                    raise RuntimeError(
-                        f"a trial worker died; finished shards are kept in {out}: rerun with --resume"
-                    ) from None
-                except KeyboardInterrupt:
-                    for f in futs:
-                        f.cancel()
-                    ex.shutdown(wait=False, cancel_futures=True)
-                    raise
-        bar.close()
+    # The pool first: a Ray cluster that cannot be reached fails before anything is written.
+    with (pool if pool is not None else executor(scene, cfg.workers, physics, cfg.backend, cfg.address)) as ex:
+        out = atomic.prepare_out(resolve(cfg.out), flag=flag)
+        with _folder_lock(out):
+            _collect_into(out, cfg, ex, resume, progress)
     return out
+
+
+def _collect_into(out: Path, cfg: CollectConfig, ex: Executor, resume: bool, progress: bool) -> None:
+    """Fly the shards of ``out``'s plan that are not there yet; the driver writes each one
+    (atomically) as it arrives."""
+    for stale in stale_temps(out):
+        stale.unlink(missing_ok=True)  # its writer died: the shard is flown again
+    saved = _plan_file(out, cfg, resume)
+    plan = ShardPlan.from_plan(saved)
+    cells = {p["path_id"]: p["cells"] for p in saved["paths"]}
+    meta = {"code_version": code_version(), "collect_hash": C.config_hash(_identity(cfg)), "plan_hash": plan.hash}
+    done = _done_shards(out, plan, meta)
+    todo = [(s, [tuple(int(x) for x in row) for row in jobs]) for s, jobs in enumerate(plan.shards) if s not in done]
+    n_jobs = sum(len(j) for j in plan.shards)
+    tasks = [(jobs, {pid: cells[pid] for pid in {j[1] for j in jobs}}) for _, jobs in todo]
+    with tqdm(total=n_jobs, initial=n_jobs - sum(len(j) for _, j in todo), desc="trials", unit="trial",
+              disable=not progress) as bar:
+        for i, trials in ex.run(_fly_shard, tasks, progress=bar):
+            s, jobs = todo[i]
+            write_shard(out / shard_name(s), trials, meta | {"shard": s, "jobs": [j[0] for j in jobs]})
 
 
 def _identity(cfg: CollectConfig) -> dict:
     """What the trials depend on: the config without where and how fast they are made."""
     d = C.to_dict(cfg)
-    d.pop("workers")
-    d.pop("out")
+    for k in ("workers", "out", "backend", "address"):
+        d.pop(k)
     return d
 
 
@@ -368,6 +371,7 @@ def main(argv: list[str] | None = None) -> Path:
     ap.add_argument("--out", help="output folder (overrides collect.out)")
     ap.add_argument("--workers", type=int, help="parallel workers (default: cores)")
     ap.add_argument("--resume", action="store_true", help="continue an interrupted collection in --out")
+    add_arguments(ap)
     ap.add_argument("overrides", nargs="*", help="key=value overrides, e.g. eval_trials=50")
     a = ap.parse_args(argv)
     over = C.parse_overrides(a.overrides)
@@ -375,6 +379,9 @@ def main(argv: list[str] | None = None) -> Path:
         over["out"] = a.out
     if a.workers is not None:
         over["workers"] = a.workers
+    for k in ("backend", "address"):
+        if getattr(a, k) is not None:
+            over[k] = getattr(a, k)
     data_path = a.config
     if data_path and Path(data_path).is_file():  # a missing file: C.load says so
         import yaml

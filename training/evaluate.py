@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import os
 import shlex
 import sys
@@ -40,8 +39,8 @@ import risk
 from training import atomic
 from training import config as C
 from training.collect_trials import fly_paths, resolve, trial_seed
+from training.executor import BACKENDS, Executor, tick
 from training.metrics import ci_gap, wilson_interval
-from training.workers import die_with_parent
 
 __all__ = ["EvalConfig", "main", "METHODS", "task_seeds", "planning_model"]
 
@@ -83,7 +82,11 @@ class EvalConfig:
     rl_max_steps: int = 40
     """Episode step limit for the agent."""
     workers: int = 0
-    """Parallel simulator processes; 0 = cores."""
+    """Parallel simulator workers; 0 = cores (or a joined Ray cluster's CPUs)."""
+    backend: str = "process"
+    """Where trials and RL episodes run: ``process`` or ``ray`` (:mod:`training.executor`)."""
+    address: str | None = None
+    """Ray only: ``auto`` or ``HOST:PORT`` of a running cluster; None starts a local Ray."""
 
     def validate(self) -> None:
         bad = [m for m in self.methods if m not in METHODS]
@@ -95,6 +98,10 @@ class EvalConfig:
             raise C.ConfigError(f"rl_max_steps must be >= 1, got {self.rl_max_steps}")
         if self.workers < 0:
             raise C.ConfigError(f"workers must be >= 0 (0 = cores), got {self.workers}")
+        if self.backend not in BACKENDS:
+            raise C.ConfigError(f"backend must be one of {list(BACKENDS)}, got {self.backend!r}")
+        if self.address is not None and self.backend != "ray":
+            raise C.ConfigError(f"address ({self.address!r}) needs backend=ray")
         if not self.tasks:
             raise C.ConfigError("tasks must name at least one viewpoint")
         if not isinstance(self.rl_task_runs, dict):
@@ -110,14 +117,8 @@ class EvalConfig:
 
 
 # -- RL rollouts (worker side) -------------------------------------------------------------------
-_AGENT = None
-
-
-def _init_agent(scene: str, model_path: str, max_steps: int) -> None:
-    """Pool initializer of the RL episode workers: loads the agent and its env once."""
-    global _AGENT
-    if multiprocessing.parent_process() is not None:  # first, in a worker: never outlive the evaluation
-        die_with_parent()
+def _init_agent(scene: str, model_path: str, max_steps: int):
+    """A worker's RL agent and its env, loaded once per worker."""
     import gymnasium as gym
     from stable_baselines3 import DQN, PPO
 
@@ -126,13 +127,13 @@ def _init_agent(scene: str, model_path: str, max_steps: int) -> None:
     algo = json.loads((Path(model_path).parent / "train.json").read_text()).get("algo", "ppo")
     model = (PPO if algo == "ppo" else DQN).load(model_path, device="cpu")
     env = gym.make("TetheredStair-v0", config=scene, max_episode_steps=max_steps)
-    _AGENT = (model, env)
+    return model, env
 
 
-def _episodes(jobs: list[tuple[int, tuple, int, bool]]) -> list[tuple[int, dict]]:
+def _episodes(agent, jobs: list[tuple[int, tuple, int, bool]]) -> list[tuple[int, dict]]:
     import torch
 
-    model, env = _AGENT
+    model, env = agent
     out = []
     for i, goal, seed, deterministic in jobs:
         torch.manual_seed(seed)  # the stochastic policy's action draws
@@ -154,22 +155,11 @@ def _episodes(jobs: list[tuple[int, tuple, int, bool]]) -> list[tuple[int, dict]
             fail_state = len(cells) - 1
         out.append((i, {"success": reward >= 1.0, "reason": reason, "failed_state": fail_state,
                         "cells": [list(map(int, c)) for c in cells], "inference_seconds": t_inf}))
+        tick()
     return out
 
 
-def _agent_pool(cfg: EvalConfig, model_path: str | Path, workers: int):
-    """Process pool of ``workers`` spawned RL episode workers (:func:`_init_agent`), each of
-    which exits when this process dies."""
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
-
-    return ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_agent,
-                               initargs=(str(resolve(cfg.scene)), str(model_path), cfg.rl_max_steps))
-
-
 def _run_rl(cfg: EvalConfig, run: str, goal, seeds, progress: bool, deterministic: bool = True) -> list[dict]:
-    from concurrent.futures import as_completed
-
     from tqdm import tqdm
 
     model_path = resolve(run) / "model.zip"
@@ -178,15 +168,14 @@ def _run_rl(cfg: EvalConfig, run: str, goal, seeds, progress: bool, deterministi
     jobs = [(i, goal, s, deterministic) for i, s in enumerate(seeds)]
     chunks = [jobs[lo : lo + 10] for lo in range(0, len(jobs), 10)]
     res: list = [None] * len(jobs)
-    workers = cfg.workers or os.cpu_count() or 1
-    bar = tqdm(total=len(jobs), desc=f"rl episodes ({'greedy' if deterministic else 'sampled'})", unit="ep",
-               disable=not progress)
-    with _agent_pool(cfg, model_path, min(workers, len(chunks))) as ex:
-        for fut in as_completed([ex.submit(_episodes, c) for c in chunks]):
-            for i, r in fut.result():
+    workers = min(cfg.workers or os.cpu_count() or 1, len(chunks))
+    args = (str(resolve(cfg.scene)), str(model_path), cfg.rl_max_steps)
+    with tqdm(total=len(jobs), desc=f"rl episodes ({'greedy' if deterministic else 'sampled'})", unit="ep",
+              disable=not progress) as bar, \
+            Executor(_init_agent, args, backend=cfg.backend, workers=workers, address=cfg.address) as ex:
+        for _, out in ex.run(_episodes, chunks, progress=bar):
+            for i, r in out:
                 res[i] = r
-                bar.update(1)
-    bar.close()
     return res
 
 
@@ -211,7 +200,8 @@ def score_path(cfg: EvalConfig, scene, model, path, seeds, desc: str = "trials",
     against the observed failure rate: the summary of :func:`_summary` plus predicted risk,
     calibration gap, path, per-state risk and the failing states."""
     path = np.asarray(path)
-    recs = fly_paths(cfg.scene, [(path.tolist(), s) for s in seeds], cfg.workers, desc=desc, progress=progress)
+    recs = fly_paths(cfg.scene, [(path.tolist(), s) for s in seeds], cfg.workers, desc=desc, progress=progress,
+                     backend=cfg.backend, address=cfg.address)
     outs = [{"success": r.success, "reason": r.failure_reason, "failed_state": r.failed_state} for r in recs]
     table = model.risk(risk.path_features(scene.feature_context, path))
     predicted = risk.path_risk(table)

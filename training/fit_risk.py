@@ -25,7 +25,8 @@ import risk
 from risk.learned import TrialBatch, fit_learned_risk
 from training import atomic
 from training import config as C
-from training.collect_trials import CollectConfig, collect, resolve
+from training.collect_trials import CollectConfig, collect, executor, resolve
+from training.executor import ExecutorError, add_arguments
 from training.metrics import brier, ece, per_path
 from training.shards import Trials, load_trials
 
@@ -151,10 +152,13 @@ def _default_curve_risk(batch: TrialBatch) -> np.ndarray:
 def main(cfg: FitConfig, out: str | Path | None = None, progress: bool = True) -> Path:
     """Run the whole job; returns the output folder."""
     t0 = time.perf_counter()
-    out_dir = atomic.prepare_out(Path(out) if out is not None else resolve(f"runs/{cfg.name}"))
-    (out_dir / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
-
-    trial_dir = collect(cfg.collect, resume=True, progress=progress)
+    cc = cfg.collect
+    # The trial pool first: a Ray cluster that cannot be reached fails before anything is written.
+    pool = executor(cc.scene, cc.workers, cc.physics, cc.backend, cc.address)
+    with pool:
+        out_dir = atomic.prepare_out(Path(out) if out is not None else resolve(f"runs/{cfg.name}"))
+        (out_dir / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
+        trial_dir = collect(cc, resume=True, progress=progress, pool=pool)
     t_collect = time.perf_counter() - t0
     trials, metas = load_trials(trial_dir)
     plans = load_plans(trial_dir)
@@ -227,14 +231,17 @@ def parse(argv: list[str] | None = None) -> tuple[FitConfig, Path | None]:
     ap.add_argument("--config", default=None, help="YAML overriding the defaults (default: configs/fit_risk.yaml)")
     ap.add_argument("--out", default=None, help="output folder (default runs/<name>)")
     ap.add_argument("--workers", type=int, default=None, help="parallel simulator workers (default: cores)")
+    add_arguments(ap)
     ap.add_argument("overrides", nargs="*", help="key=value overrides, e.g. collect.eval_trials=50")
     a = ap.parse_args(argv)
     over = C.parse_overrides(a.overrides)
-    if a.workers is not None:
+    for k in ("workers", "backend", "address"):
+        v = getattr(a, k)
+        if v is None:
+            continue
         if not isinstance(over.setdefault("collect", {}), dict):
-            raise C.ConfigError(f"--workers {a.workers} and override 'collect={over['collect']}' clash: "
-                                "set collect.workers instead")
-        over["collect"]["workers"] = a.workers
+            raise C.ConfigError(f"--{k} {v} and override 'collect={over['collect']}' clash: set collect.{k} instead")
+        over["collect"][k] = v
     path = a.config or resolve("configs/fit_risk.yaml")
     return C.load_section(FitConfig, path, "fit", over), (Path(a.out) if a.out else None)
 
@@ -243,7 +250,7 @@ if __name__ == "__main__":
     try:
         cfg, out = parse()
         d = main(cfg, out)
-    except ValueError as e:  # ConfigError, ShardError and bad inputs: a message, no traceback
+    except (ValueError, ExecutorError) as e:  # ConfigError, ShardError, bad inputs, an unreachable cluster
         sys.exit(f"error: {e}")
     m = json.loads((d / "metrics.json").read_text())
     print(json.dumps({k: m[k] for k in ("ece", "brier", "brier_default_curves", "brier_additive", "trials", "seconds")}))
