@@ -143,10 +143,12 @@ class CascadedPID:
         n = math.sqrt(float(y_d @ y_d))
         yx, yy, yzz = yx / n, yy / n, yzz / n
         x_d = (yy * zz - yzz * zy, yzz * zx - yx * zz, yx * zy - yy * zx)
-        rot_d = np.array([x_d, (yx, yy, yzz), (zx, zy, zz)]).T
+        rows_d = np.array([x_d, (yx, yy, yzz), (zx, zy, zz)])  # R_d^T (its rows: the desired axes)
         thrust = min(max(float(force @ rot[:, 2]), 0.0), self.max_thrust)
-        err = (rot_d.T @ rot - rot.T @ rot_d).tolist()
-        erx, ery, erz = 0.5 * err[2][1], 0.5 * err[0][2], 0.5 * err[1][0]
+        # e_R = vee(R_d^T R - R^T R_d) / 2, and R^T R_d = (R_d^T R)^T: one product. numpy's
+        # two products agree entry for entry (the same fused sums), so this is bit-identical.
+        x = (rows_d @ rot).tolist()
+        erx, ery, erz = 0.5 * (x[2][1] - x[1][2]), 0.5 * (x[0][2] - x[2][0]), 0.5 * (x[1][0] - x[0][1])
         wx, wy, wz = _floats(omega_body)
         (jx, jy, jz), (ax, ay, az), (dx, dy, dz) = self._inertia, self._akp, self._akd
         jwx, jwy, jwz = jx * wx, jy * wy, jz * wz

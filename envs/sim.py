@@ -115,13 +115,22 @@ class StairSim:
         """Rebuild the world with the UAV hovering at ``start_cell``; hold there for
         ``sim.start_hold`` (finishing state 0). Returns a failure reason or None."""
         cfg, c = self.cfg, self.client
-        p.resetSimulation(physicsClientId=c)
-        p.setGravity(0, 0, -9.81, physicsClientId=c)
-        p.setTimeStep(self.n_sub * (1.0 / cfg.sim.physics_hz), physicsClientId=c)
-        p.setPhysicsEngineParameter(
-            numSolverIterations=cfg.sim.solver_iterations, deterministicOverlappingPairs=1, numSubSteps=self.n_sub, physicsClientId=c
-        )
-        self.bodies = build_bodies(self.scene, c, visual=self.visual, clutter_margin=cfg.disturbances.rail_clutter)
+        if getattr(self, "_scene_ids", None) is not None:
+            for i in reversed(range(p.getNumConstraints(physicsClientId=c))):
+                p.removeConstraint(p.getConstraintUniqueId(i, physicsClientId=c), physicsClientId=c)
+            ids = [p.getBodyUniqueId(i, physicsClientId=c) for i in range(p.getNumBodies(physicsClientId=c))]
+            for b in ids:
+                if b not in self._scene_ids:
+                    p.removeBody(b, physicsClientId=c)
+        else:
+            p.resetSimulation(physicsClientId=c)
+            p.setGravity(0, 0, -9.81, physicsClientId=c)
+            p.setTimeStep(self.n_sub * (1.0 / cfg.sim.physics_hz), physicsClientId=c)
+            p.setPhysicsEngineParameter(
+                numSolverIterations=cfg.sim.solver_iterations, deterministicOverlappingPairs=1, numSubSteps=self.n_sub, physicsClientId=c
+            )
+            self.bodies = build_bodies(self.scene, c, visual=self.visual, clutter_margin=cfg.disturbances.rail_clutter)
+            self._scene_ids = {p.getBodyUniqueId(i, physicsClientId=c) for i in range(p.getNumBodies(physicsClientId=c))}
         self.env_ids = set(self.bodies.kind_of)
         self.railing_ids = set(self.bodies.by_kind.get(KIND_RAILING, []))
         start = self.scene.cell_centre(start_cell)
@@ -240,12 +249,13 @@ class StairSim:
                 if other in self.env_ids:
                     uav_kinds.add("railing" if other in self.railing_ids else "wall")
         if teth is not None:
-            touching = teth.contacts(contacts, self.env_ids)
+            touching = teth.contacts(contacts, self.env_ids) if contacts else []
             if teth.pins:
                 for link in teth.slipped(self.cfg.disturbances.snag_slip):
                     teth.release(link)
-            for link, hold in self.dist.snag_starts(touching, teth.snags, self.dt_ctrl):
-                teth.snag(link, max_force=hold)
+            if touching:  # no touching link, no snag draw
+                for link, hold in self.dist.snag_starts(touching, teth.snags, self.dt_ctrl):
+                    teth.snag(link, max_force=hold)
             # Read only where it matters: the bias is (1 - vis) x this, the attribution needs
             # it only while the cable touches the scene.
             if vis < 1.0 or touching:
@@ -259,7 +269,8 @@ class StairSim:
         ax, ay, az = self._anchor
         ux, uy, uz = ax - pos[0], ay - pos[1], az - pos[2]
         to_anchor = np.array((ux, uy, uz))
-        n = max(math.sqrt(float(to_anchor @ to_anchor)), 1e-9)
+        straight = math.sqrt(float(to_anchor @ to_anchor))  # = |UAV - anchor| bit for bit (a - b = -(b - a))
+        n = max(straight, 1e-9)
         tl = teth.length if teth is not None else 0.0
         dist = self.dist.step(self.dt_ctrl, clearance, gap, vis, tl, (ux / n, uy / n, uz / n),
                               tether_error=self.tether_error.tolist() if teth is not None else None)
@@ -272,7 +283,7 @@ class StairSim:
         out = self.ctrl.compute(est_pos, est_vel, st.rot, st.omega_body, ref_pos, ref_vel, ref_acc)
         self.uav.set_command(out.thrust, out.torque, st, dist.force, dist.torque)
         if teth is not None:
-            teth.update(pos, self.dt_ctrl)
+            teth.update(pos, self.dt_ctrl, straight)
         self.uav.apply()
         p.stepSimulation(physicsClientId=c)
         self.physics_steps += self.n_sub

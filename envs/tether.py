@@ -142,11 +142,13 @@ class Tether:
         """Paid-out length [m]: links + spool segment."""
         return len(self.links) * self.cfg.link_length + self.e
 
-    def update(self, uav_pos, dt: float) -> None:
+    def update(self, uav_pos, dt: float, straight: float | None = None) -> None:
         """Pay out / reel in towards the target length (call once per control step).
 
-        ``uav_pos`` [m], world. Element-wise arithmetic on floats; the two lengths are numpy
-        dot products (BLAS fuses their multiply-adds; floats would not reproduce them)."""
+        ``uav_pos`` [m], world; ``straight`` [m]: its distance from the anchor, if the caller
+        has it (the same number this would compute). Element-wise arithmetic on floats; the
+        lengths are numpy dot products (BLAS fuses their multiply-adds; floats would not
+        reproduce them)."""
         L = self.cfg.link_length
         ax, ay, az = self._anchor
         pos, quat = p.getBasePositionAndOrientation(self.links[0], physicsClientId=self.client)
@@ -157,9 +159,10 @@ class Tether:
         e_actual = math.sqrt(float(d @ d))
         ux, uy, uz = d.tolist()
         u = (ux / e_actual, uy / e_actual, uz / e_actual) if e_actual > 1e-6 else (0.0, 0.0, 1.0)
-        px, py, pz = uav_pos
-        dv = np.array((px - ax, py - ay, pz - az))
-        straight = math.sqrt(float(dv @ dv))
+        if straight is None:
+            px, py, pz = uav_pos
+            dv = np.array((px - ax, py - ay, pz - az))
+            straight = math.sqrt(float(dv @ dv))
         want = self.target_length(straight) - len(self.links) * L
         rate = self.cfg.reel_rate * dt
         self.e = min(max(float(want), e_actual - rate), e_actual + rate)
