@@ -136,7 +136,8 @@ class StairSim:
         start = self.scene.cell_centre(start_cell)
         self.uav = Quadrotor(cfg.uav, c, start)
         self.tether = (
-            Tether(cfg.tether, c, self.scene.anchor, self.uav.body, start) if cfg.tether.enabled else None
+            Tether(cfg.tether, c, self.scene.anchor, self.uav.body, start, visual=self.visual)
+            if cfg.tether.enabled else None
         )
         self.ctrl = CascadedPID(cfg.controller, cfg.uav, self.dt_ctrl)
         self.dist = Disturbances(cfg.disturbances, cfg.uav.mass, cfg.uav.radius, rng)

@@ -59,9 +59,11 @@ class Tether:
         pybullet id of the UAV.
     uav_pos : (3,) array
         UAV position at creation; the chain is laid straight from the anchor.
+    visual : bool
+        Give the links a visual shape (for rendering).
     """
 
-    def __init__(self, cfg: TetherConfig, client: int, anchor, uav_body: int, uav_pos):
+    def __init__(self, cfg: TetherConfig, client: int, anchor, uav_body: int, uav_pos, visual: bool = True):
         self.cfg = cfg
         self.client = client
         self.anchor = np.asarray(anchor, float)
@@ -73,10 +75,12 @@ class Tether:
         self._col = p.createCollisionShape(
             p.GEOM_CAPSULE, radius=cfg.link_radius, height=max(L - 2 * cfg.link_radius, 1e-3), physicsClientId=client
         )
+        # A visual shape only where something renders: pybullet's createMultiBody takes
+        # twice as long with one (~0.8 vs ~0.4 ms a link), and visuals do not touch physics.
         self._vis = p.createVisualShape(
             p.GEOM_CAPSULE, radius=cfg.link_radius, length=max(L - 2 * cfg.link_radius, 1e-3),
             rgbaColor=[0.95, 0.8, 0.1, 1], physicsClientId=client,
-        )
+        ) if visual else -1
         self.links: list[int] = []  # from the anchor (index 0) to the UAV
         self.joints: list[int] = []  # joints[i] joins links[i] (far end) and links[i+1] (near end)
         self.snags: dict[int, int] = {}  # link body -> pin constraint
