@@ -151,10 +151,9 @@ class StairSim:
         self.link_seconds = 0.0
         self.target = start.copy()
         self.n_contacts = 0
-        self.ranges = np.full(len(RAY_DIRECTIONS), RAY_RANGE)
+        self._ranges = [RAY_RANGE] * len(RAY_DIRECTIONS)
         self.state = self.uav.state()
-        self.est_pos = self.state.pos.copy()
-        self.est_vel = self.state.vel.copy()
+        self._est = self.state.xyz, self.state.vxyz
         # Let the chain settle with the UAV held (no disturbances), then hover at s_0.
         for _ in range(int(0.25 * cfg.sim.control_hz)):
             p.resetBasePositionAndOrientation(self.uav.body, start.tolist(), [0, 0, 0, 1], physicsClientId=c)
@@ -166,6 +165,21 @@ class StairSim:
         self.detector.start_move()
         return self._hover(start, cfg.sim.start_hold)
 
+    @property
+    def est_pos(self) -> np.ndarray:
+        """The controller's position estimate [m], world (truth + localisation error, delayed)."""
+        return np.array(self._est[0])
+
+    @property
+    def est_vel(self) -> np.ndarray:
+        """The controller's velocity estimate [m/s], world."""
+        return np.array(self._est[1])
+
+    @property
+    def ranges(self) -> np.ndarray:
+        """(14,) range-ray distances [m] of the last control step (RAY_DIRECTIONS; RAY_RANGE: no hit)."""
+        return np.array(self._ranges)
+
     # -- moves ----------------------------------------------------------------------------------
     def fly_to(self, cell, final: bool = True) -> MoveResult:
         """Fly from the current target state to ``cell`` (any cell, viable or not).
@@ -174,6 +188,7 @@ class StairSim:
         move ends when the estimated position passes within ``acceptance_radius`` of the
         cell centre, at speed."""
         goal = self.scene.cell_centre(cell)
+        goal_xyz = tuple(goal.tolist())
         self.ref.start_leg(self.target, goal)
         self.target = goal
         self.detector.start_move()
@@ -191,7 +206,8 @@ class StairSim:
                         and np.linalg.norm(st.vel) < sc.settle_speed):
                     break
             else:
-                d = self.est_pos - goal
+                (ex, ey, ez), (gx, gy, gz) = self._est[0], goal_xyz
+                d = np.array((ex - gx, ey - gy, ez - gz))
                 if float(d @ d) < r2:
                     break
         return MoveResult(reason, self.time - t0, self.contact_time - c0, self.link_seconds - l0)
@@ -217,7 +233,7 @@ class StairSim:
         hits = p.rayTestBatch([here] * len(_RAY_LIST), [[x + a, y + b, z + c] for a, b, c in _RAY_LIST],
                               collisionFilterMask=GROUP_ENV, physicsClientId=self.client)
         r = [(h[2] if h[0] >= 0 else 1.0) * RAY_RANGE for h in hits]
-        self.ranges = np.array(r)
+        self._ranges = r
         # Camera -> UAV: walls occlude, and so do railings grown by the tracker's clutter margin.
         hits = p.rayTestBatch(self._camera_from, [[x + a, y + b, z + c] for a, b, c in self._camera_list],
                               collisionFilterMask=GROUP_ENV | GROUP_CLUTTER, physicsClientId=self.client)
@@ -236,7 +252,7 @@ class StairSim:
         c = self.client
         st = self.uav.state()
         self.state = st
-        pos = tuple(st.pos.tolist())
+        pos = st.xyz
         clearance, gap, vis = self._sense(pos)
         teth = self.tether
         touching: list[int] = []
@@ -278,9 +294,9 @@ class StairSim:
         self._fixes.append(pos)
         (fx, fy, fz), (lx, ly, lz) = self._fixes[0], dist.loc_error
         est_pos = (fx + lx, fy + ly, fz + lz)
-        (vx, vy, vz), (wx, wy, wz) = st.vel.tolist(), dist.vel_error
+        (vx, vy, vz), (wx, wy, wz) = st.vxyz, dist.vel_error
         est_vel = (vx + wx, vy + wy, vz + wz)
-        self.est_pos, self.est_vel = np.array(est_pos), np.array(est_vel)
+        self._est = est_pos, est_vel
         out = self.ctrl.compute(est_pos, est_vel, st.rot, st.omega_body, ref_pos, ref_vel, ref_acc)
         self.uav.set_command(out.thrust, out.torque, st, dist.force, dist.torque)
         if teth is not None:

@@ -34,6 +34,10 @@ class UAVState:
     """Attitude (3x3, body -> world)."""
     omega_body: np.ndarray
     """Angular velocity [rad/s], body frame."""
+    xyz: tuple[float, float, float] | None = None
+    """``pos`` as three floats (what the simulator's float arithmetic reads)."""
+    vxyz: tuple[float, float, float] | None = None
+    """``vel`` as three floats."""
 
     @property
     def tilt(self) -> float:
@@ -73,14 +77,15 @@ class Quadrotor:
         pos, quat = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
         vel, omega = p.getBaseVelocity(self.body, physicsClientId=self.client)
         rot = quat_to_matrix(quat)
-        return UAVState(np.asarray(pos), np.asarray(vel), rot, rot.T @ np.asarray(omega))
+        return UAVState(np.array(pos), np.array(vel), rot, rot.T @ np.array(omega), pos, vel)
 
     def set_command(self, thrust: float, torque_body, state: UAVState, ext_force=None, ext_torque=None) -> None:
         """Hold thrust/torques (plus external disturbance force/torque, world) until the next call.
 
         The force is element-wise arithmetic on floats (the same operations as on arrays);
         the body-to-world rotation of the torque stays a numpy product (BLAS)."""
-        (r0, r1, r2), (v0, v1, v2), d = state.rot[:, 2].tolist(), state.vel.tolist(), self.cfg.drag
+        vel = state.vxyz if state.vxyz is not None else state.vel.tolist()
+        (r0, r1, r2), (v0, v1, v2), d = state.rot[:, 2].tolist(), vel, self.cfg.drag
         f = [r0 * thrust - d * v0, r1 * thrust - d * v1, r2 * thrust - d * v2]
         t = state.rot @ np.asarray(torque_body, float)
         if ext_force is not None:
@@ -89,7 +94,7 @@ class Quadrotor:
             t = t + ext_torque
         self._force = f
         self._torque = t.tolist()
-        self._at = state.pos.tolist()
+        self._at = state.xyz if state.xyz is not None else state.pos.tolist()
 
     def apply(self) -> None:
         """Apply the held command to the next ``stepSimulation`` (pybullet clears external
