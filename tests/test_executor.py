@@ -199,3 +199,24 @@ def test_an_unreachable_cluster_fails_fast_and_writes_nothing(tmp_path):
         assert r.returncode != 0 and f"the Ray cluster at {address}" in r.stderr, r.stderr[-500:]
         assert "Traceback" not in r.stderr
         assert not out.exists()
+
+
+# -- the throughput benchmark measures what collection flies ------------------------------------
+def test_bench_env_flies_the_main_jobs_first_jobs_and_times_the_engine():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import bench_env
+
+    from training.collect_trials import CollectConfig as CC
+    from training.collect_trials import plan_paths
+    from training.shards import trial_seed
+
+    scene, jobs = bench_env.collect_jobs(3)
+    assert scene.endswith("configs/staircase.yaml") and len(jobs) == 3
+    import yaml
+
+    cfg = CC(**yaml.safe_load((ROOT / "configs/fit_risk.yaml").read_text())["collect"])
+    first = plan_paths(cfg)[0]
+    assert [c for c, _ in jobs] == [first["cells"]] * 3  # the plan's first path, its first 3 trials
+    assert [s for _, s in jobs] == [trial_seed(cfg.seed, 0, k) for k in range(3)]
+    rate, share = bench_env.collect_speed(2)
+    assert rate > 0 and 0.05 < share < 0.95  # the engine is a real, partial share of a trial
