@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -122,6 +123,9 @@ class TetheredStairEnv(gym.Env):
         self.config_hash = config_hash(self.cfg)
         # "human" opens p.GUI where a display exists; headless it degrades to DIRECT (no window).
         gui = render_mode == "human" and bool(os.environ.get("DISPLAY"))
+        if render_mode == "human" and not gui:
+            warnings.warn('render_mode="human" needs a display (DISPLAY is not set): no window will open; '
+                          'use render_mode="rgb_array" to get frames headless', RuntimeWarning, stacklevel=2)
         self.sim = StairSim(self.cfg, self.scene, gui=gui, visual=render_mode is not None)
         self.action_space = spaces.Discrete(len(self.moves))
         lo_w = np.asarray(self.cfg.grid.origin, float) - 1.0

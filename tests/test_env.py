@@ -418,6 +418,13 @@ def test_rgb_array_render():
     env.close()
 
 
+def test_human_render_without_a_display_warns(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    with pytest.warns(RuntimeWarning, match="needs a display"):
+        env = gym.make("TetheredStair-v0", render_mode="human")
+    env.close()
+
+
 @pytest.mark.slow
 def test_good_reference_paths_fail_less_than_direct_ones(runner):
     # Statistical: 30 seeds each; benchmarks/failure_profile.py runs the full profile.

@@ -232,3 +232,20 @@ def test_rl_env_factory_ties_subprocess_workers_to_their_parent():
     # In the training process itself (DummyVecEnv), the factory must not tie it to its parent.
     train_rl.make_env(SCENE, [(8, 8, 10)], 5, 0, 0)()
     assert "die-with-parent" not in {t.name for t in threading.enumerate()}
+
+
+def test_quiet_keeps_only_warnings_and_errors(tmp_path):
+    """--quiet: no progress bar and no 'wrote' message; the result still goes to stdout."""
+    from training.log import quiet_requested
+
+    assert quiet_requested(["--quiet", "x=1"]) and quiet_requested(["-q"])
+    assert not quiet_requested(["x=1"]) and not quiet_requested(["--", "-q"])
+    out = tmp_path / "t"
+    args = ["--out", str(out), "train_paths=1", "eval_paths=0", "train_trials=2", "max_states=3"]
+    loud = subprocess.run([sys.executable, "training/collect_trials.py", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    assert loud.returncode == 0 and "trials" in loud.stderr  # the tqdm bar
+    quiet = subprocess.run([sys.executable, "training/collect_trials.py", "--quiet", "--resume", *args], cwd=ROOT,
+                           capture_output=True, text=True, timeout=120)
+    assert quiet.returncode == 0 and str(out) in quiet.stdout
+    assert "trials:" not in quiet.stderr and "it/s" not in quiet.stderr and "trial/s" not in quiet.stderr

@@ -174,8 +174,13 @@ def test_fit_end_to_end_small(tmp_path, interaction):
     assert m["trials"] == {"train": 12, "val": 3, "eval": 8}
     assert 0 <= m["ece"] <= 1 and 0 <= m["brier"] <= 1
     assert set(m["held_out_paths"]) == {"0", "1"}
-    for f in ("model.pt", "config.yaml", "reliability.png", "curves.png", "viewpoints.png", "viewpoints.txt"):
+    for f in ("model.pt", "config.yaml", "reliability.png", "curves.png", "viewpoints.png", "viewpoints.txt",
+              "loss.png"):
         assert (d / f).is_file(), f
+    hist = json.loads((d / "history.json").read_text())
+    assert set(hist) == {"learned", "additive"}
+    assert [r["epoch"] for r in hist["learned"]] == list(range(1, m["epochs"] + 1))
+    assert min(r["val_nll"] for r in hist["learned"]) == pytest.approx(m["val_nll"], rel=1e-6)
     from risk.learned import LearnedRisk
 
     model = LearnedRisk.load(d / "model.pt")
@@ -289,6 +294,11 @@ def test_train_rl_resumes_from_checkpoint(tmp_path):
                                            "batch_size": 16, "checkpoint_every": 32, "max_episode_steps": 8})
     train_rl.main(cfg, out=tmp_path)
     assert train_rl.latest_checkpoint(tmp_path / "checkpoints", "ppo")[1] == 64
+    import csv
+
+    rows = list(csv.DictReader((tmp_path / "logs" / "progress.csv").open()))
+    assert [int(r["time/total_timesteps"]) for r in rows] == [32, 64]  # SB3's own log, one row a rollout
+    assert "rollout/success_rate" in rows[0] and (tmp_path / "logs" / "progress.json").is_file()
     other = C.load(train_rl.RLConfig, None, {**C.to_dict(cfg), "learning_rate": 1e-3})
     with pytest.raises(C.ConfigError, match="learning_rate"):
         train_rl.main(other, out=tmp_path, resume=True)  # another config: refuse to mix
@@ -296,6 +306,8 @@ def test_train_rl_resumes_from_checkpoint(tmp_path):
     train_rl.main(longer, out=tmp_path, resume=True)
     info = json.loads((tmp_path / "train.json").read_text())
     assert info["resumed_from_steps"] == 64
+    assert (tmp_path / "logs_resumed_at_64" / "progress.csv").is_file()
+    assert len((tmp_path / "logs" / "progress.csv").read_text().splitlines()) == 3  # the first part's kept
     from stable_baselines3 import PPO
 
     # PPO finishes its 32-step rollout: 80 asked, 96 taken, and train.json says so.

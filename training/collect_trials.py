@@ -35,6 +35,7 @@ from tqdm import tqdm
 from training import atomic
 from training import config as C
 from training.executor import BACKENDS, Executor, add_arguments, tick
+from training.log import add_quiet, quiet_requested, setup
 from training.shards import (
     PLAN_FILE,
     ShardError,
@@ -372,6 +373,7 @@ def main(argv: list[str] | None = None) -> Path:
     ap.add_argument("--workers", type=int, help="parallel workers (default: cores)")
     ap.add_argument("--resume", action="store_true", help="continue an interrupted collection in --out")
     add_arguments(ap)
+    add_quiet(ap)
     ap.add_argument("overrides", nargs="*", help="key=value overrides, e.g. eval_trials=50")
     a = ap.parse_args(argv)
     over = C.parse_overrides(a.overrides)
@@ -391,10 +393,11 @@ def main(argv: list[str] | None = None) -> Path:
             over = C._deep_update(dict(raw["collect"]), over)
             data_path = None
     cfg = C.load(CollectConfig, data_path, over)
-    return collect(cfg, resume=a.resume, flag="--out" if a.out else "collect.out")
+    return collect(cfg, resume=a.resume, progress=not a.quiet, flag="--out" if a.out else "collect.out")
 
 
 if __name__ == "__main__":
+    setup(quiet_requested())
     try:
         print(main())
     except (ValueError, RuntimeError) as e:

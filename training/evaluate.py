@@ -39,7 +39,8 @@ import risk
 from training import atomic
 from training import config as C
 from training.collect_trials import fly_paths, resolve, trial_seed
-from training.executor import BACKENDS, Executor, tick
+from training.executor import BACKENDS, Executor, ExecutorError, tick
+from training.log import LOGGER, add_quiet, quiet_requested, setup
 from training.metrics import ci_gap, wilson_interval
 
 __all__ = ["EvalConfig", "main", "METHODS", "task_seeds", "planning_model"]
@@ -363,6 +364,7 @@ def parse(argv: list[str] | None = None):
     ap.add_argument("--config", default=None, help="YAML (default configs/evaluate.yaml)")
     ap.add_argument("--out", default=None)
     ap.add_argument("--readme", action="store_true", help="write the results table into README.md")
+    add_quiet(ap)
     ap.add_argument("overrides", nargs="*", help="key=value overrides, e.g. trials=50")
     a = ap.parse_args(argv)
     path = Path(a.config) if a.config else resolve("configs/evaluate.yaml")
@@ -373,10 +375,12 @@ def parse(argv: list[str] | None = None):
 
 
 if __name__ == "__main__":
+    quiet = quiet_requested()
+    setup(quiet)
     try:
         cfg, out, readme, cmd = parse()
-        d = main(cfg, out, readme=readme, readme_cmd=cmd)
-    except ValueError as e:
+        d = main(cfg, out, progress=not quiet, readme=readme, readme_cmd=cmd)
+    except (ValueError, ExecutorError) as e:
         sys.exit(f"error: {e}")
     print((d / "results.md").read_text())
-    print(f"wrote {d}")
+    LOGGER.info("wrote %s", d)

@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 import risk  # noqa: E402
 from training import atomic  # noqa: E402
 
-__all__ = ["reliability", "curves", "viewpoints", "eval_paths", "eval_failures", "learning_curve"]
+__all__ = ["reliability", "curves", "viewpoints", "eval_paths", "eval_failures", "learning_curve", "loss_curves"]
 
 
 def _save(fig, path: Path) -> None:
@@ -39,6 +39,20 @@ def reliability(path: Path, paths: dict[int, dict]) -> None:
     ax.set_ylim(0, 1)
     ax.legend(loc="upper left")
     ax.set_title("Reliability on held-out paths")
+    _save(fig, path)
+
+
+def loss_curves(path: Path, histories: dict[str, list[dict]]) -> None:
+    """Per-epoch training and validation NLL of each fitted model (``history.json``)."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for (name, rows), colour in zip(histories.items(), ("C0", "C1", "C2", "C3")):
+        ep = [r["epoch"] for r in rows]
+        ax.plot(ep, [r["train_nll"] for r in rows], "-", color=colour, label=f"{name}: train")
+        ax.plot(ep, [r["val_nll"] for r in rows], "--", color=colour, label=f"{name}: validation")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("NLL per trial")
+    ax.set_title("fit_risk: loss curves (early stopping on validation)")
+    ax.legend(fontsize=8)
     _save(fig, path)
 
 

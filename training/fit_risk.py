@@ -4,7 +4,8 @@ Collects (or reuses) labelled TetheredStair trials, fits :class:`risk.learned.Le
 by the paper's likelihood, and evaluates calibration on held-out paths against the
 hand-set default curves and an additive-risk model fitted on the same data. Writes to
 ``runs/<name>/`` (or ``--out DIR``): ``model.pt``, ``metrics.json``, ``config.yaml``,
-``reliability.png``, ``curves.png``, ``viewpoints.png`` and ``viewpoints.txt``.
+``reliability.png``, ``curves.png``, ``viewpoints.png``, ``viewpoints.txt``, and the per-epoch
+losses of both fitted models (``history.json``, ``loss.png``).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from training import atomic
 from training import config as C
 from training.collect_trials import CollectConfig, collect, executor, resolve
 from training.executor import ExecutorError, add_arguments
+from training.log import LOGGER, add_quiet, quiet_requested, setup
 from training.metrics import brier, ece, per_path
 from training.shards import Trials, load_trials
 
@@ -218,6 +220,10 @@ def main(cfg: FitConfig, out: str | Path | None = None, progress: bool = True) -
     }
     from training import figures
 
+    histories = {name: [{"epoch": e + 1, "train_nll": float(tr), "val_nll": float(va)} for e, (tr, va) in enumerate(f.history)]
+                 for name, f in (("learned", fit), ("additive", additive))}
+    atomic.write_text(out_dir / "history.json", json.dumps(histories, indent=1))
+    figures.loss_curves(out_dir / "loss.png", histories)
     figures.reliability(out_dir / "reliability.png", paths)
     figures.curves(out_dir / "curves.png", fit.model, train_b)
     figures.viewpoints(out_dir, fit.model, trials, plans)
@@ -232,6 +238,7 @@ def parse(argv: list[str] | None = None) -> tuple[FitConfig, Path | None]:
     ap.add_argument("--out", default=None, help="output folder (default runs/<name>)")
     ap.add_argument("--workers", type=int, default=None, help="parallel simulator workers (default: cores)")
     add_arguments(ap)
+    add_quiet(ap)
     ap.add_argument("overrides", nargs="*", help="key=value overrides, e.g. collect.eval_trials=50")
     a = ap.parse_args(argv)
     over = C.parse_overrides(a.overrides)
@@ -247,11 +254,13 @@ def parse(argv: list[str] | None = None) -> tuple[FitConfig, Path | None]:
 
 
 if __name__ == "__main__":
+    quiet = quiet_requested()
+    setup(quiet)
     try:
         cfg, out = parse()
-        d = main(cfg, out)
+        d = main(cfg, out, progress=not quiet)
     except (ValueError, ExecutorError) as e:  # ConfigError, ShardError, bad inputs, an unreachable cluster
         sys.exit(f"error: {e}")
     m = json.loads((d / "metrics.json").read_text())
     print(json.dumps({k: m[k] for k in ("ece", "brier", "brier_default_curves", "brier_additive", "trials", "seconds")}))
-    print(f"wrote {d}")
+    LOGGER.info("wrote %s", d)

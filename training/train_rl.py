@@ -5,7 +5,8 @@ Trains a model-free agent on ``TetheredStair-v0`` for the same tasks as the plan
 0 otherwise, so the agent maximises the success probability the planner's 1 - risk(P)
 estimates: the comparison is fair. Vectorised envs (SubprocVecEnv), seeded; checkpoints
 and the final model go to ``runs/<name>/`` (or ``--out DIR``) with the resolved config,
-TensorBoard logs when tensorboard is installed, a progress bar, and the learning curve
+SB3's own logs in ``logs/`` (``progress.csv``, ``progress.json``; TensorBoard event files
+too when tensorboard is installed), a progress bar, and the learning curve
 (true success rate and progress towards the goal of the training episodes) in
 ``learning_curve.json`` and ``learning_curve.png``.
 Training uses progress shaping annealed to zero (:class:`GoalShaping`).
@@ -30,6 +31,7 @@ from tqdm import tqdm
 from training import atomic
 from training import config as C
 from training.collect_trials import resolve
+from training.log import LOGGER, add_quiet, quiet_requested, setup
 from training.workers import die_with_parent
 
 __all__ = ["RLConfig", "TaskWrapper", "GoalShaping", "geodesic_distance", "shaping_coef", "make_env", "make_venv",
@@ -291,12 +293,12 @@ def make_venv(cfg: RLConfig, scene_path: str, goals: list):
 class _Progress:
     """tqdm progress bar as an SB3 callback (SB3's own bar needs `rich`)."""
 
-    def __new__(cls, total: int, initial: int = 0):
+    def __new__(cls, total: int, initial: int = 0, disable: bool = False):
         from stable_baselines3.common.callbacks import BaseCallback
 
         class P(BaseCallback):
             def _on_training_start(self) -> None:
-                self.bar = tqdm(total=total, initial=initial, desc="env steps", unit="step")
+                self.bar = tqdm(total=total, initial=initial, desc="env steps", unit="step", disable=disable)
 
             def _on_step(self) -> bool:
                 self.bar.update(self.training_env.num_envs)
@@ -355,12 +357,25 @@ class _Curve:
                 if buf:
                     points.append((int(self.num_timesteps), float(np.mean([e["r"] for e in buf])),
                                    float(np.mean([e["progress"] for e in buf]))))
+                    self.logger.record("rollout/success_rate", points[-1][1])  # the true (unshaped) rate
+                    self.logger.record("rollout/progress", points[-1][2])
                     atomic.write_text(path, json.dumps(points))  # as it grows: an interrupt keeps it
 
             def _on_step(self) -> bool:
                 return True
 
         return L()
+
+
+def sb3_logger(folder: Path):
+    """SB3's own logger writing ``progress.csv`` and ``progress.json`` into ``folder`` (and
+    TensorBoard event files when tensorboard is installed: ``pip install -e ".[tensorboard]"``)."""
+    import importlib.util
+
+    from stable_baselines3.common.logger import configure
+
+    formats = ["csv", "json"] + (["tensorboard"] if importlib.util.find_spec("tensorboard") else [])
+    return configure(str(folder), formats)
 
 
 def checkpoints(folder: Path, algo: str) -> list[tuple[Path, int]]:
@@ -394,13 +409,13 @@ def load_checkpoint(cls, found: list[tuple[Path, int]], venv):
         except Exception as e:  # noqa: BLE001 - SB3/torch/zip raise many kinds for a broken file
             why = (str(e).strip().splitlines() or [""])[0] or type(e).__name__
             bad.append(f"{f.name} ({why})")
-            print(f"warning: --resume: cannot load checkpoint {f} ({why}); trying an older one", file=sys.stderr)
+            LOGGER.warning("warning: --resume: cannot load checkpoint %s (%s); trying an older one", f, why)
     folder = found[0][0].parent if found else "?"
     raise C.ConfigError(f"--resume: no checkpoint in {folder} loads: {'; '.join(bad)}; "
                         "delete the broken ones to resume from an older one, or start afresh without --resume")
 
 
-def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False) -> Path:
+def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False, progress: bool = True) -> Path:
     """Train and save; returns the output folder (model.zip, config.yaml, train.json).
 
     With ``resume``, training continues from the newest checkpoint in the folder that loads
@@ -438,14 +453,7 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False) -> 
     set_random_seed(cfg.seed)
     venv = make_venv(cfg, scene_path, goals)
     try:
-        try:
-            import tensorboard  # noqa: F401
-
-            tb = str(out_dir / "tb")
-        except ImportError:
-            tb = None
-        common = dict(learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed, verbose=0,
-                      tensorboard_log=tb, device="cpu")
+        common = dict(learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed, verbose=0, device="cpu")
         done = 0
         if found:  # the newest checkpoint that loads; broken newer ones are named and skipped
             model = load_checkpoint(PPO if cfg.algo == "ppo" else DQN, found, venv)
@@ -457,11 +465,14 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False) -> 
             model = DQN("MlpPolicy", venv, batch_size=cfg.batch_size, train_freq=DQN_TRAIN_FREQ,
                         learning_starts=min(1000, cfg.total_timesteps // 4),
                         **common)
+        # A resumed run logs beside the first part's logs, never over them.
+        model.set_logger(sb3_logger(out_dir / ("logs" if not done else f"logs_resumed_at_{done}")))
         curve: list[tuple] = []  # (env steps, success rate, progress)
         curve_file = out_dir / "learning_curve.json"
         if found and curve_file.is_file():  # a resumed run keeps the curve of its earlier part
             curve += [tuple(p) for p in json.loads(curve_file.read_text()) if p[0] <= done]
-        callbacks = [_Progress(done + steps_to_run(cfg, cfg.total_timesteps - done), done), _Curve(curve, curve_file)]
+        callbacks = [_Progress(done + steps_to_run(cfg, cfg.total_timesteps - done), done, disable=not progress),
+                     _Curve(curve, curve_file)]
         if cfg.shaping > 0:
             callbacks.append(_Anneal(cfg))
         if cfg.checkpoint_every:
@@ -495,6 +506,7 @@ def parse(argv: list[str] | None = None) -> tuple[RLConfig, Path | None, bool]:
     ap.add_argument("--algo", choices=ALGOS, default=None)
     ap.add_argument("--out", default=None)
     ap.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in the output folder")
+    add_quiet(ap)
     ap.add_argument("overrides", nargs="*", help="key=value overrides")
     a = ap.parse_args(argv)
     over = C.parse_overrides(a.overrides)
@@ -505,8 +517,10 @@ def parse(argv: list[str] | None = None) -> tuple[RLConfig, Path | None, bool]:
 
 
 if __name__ == "__main__":
+    quiet = quiet_requested()
+    setup(quiet)
     try:
         cfg, out, resume = parse()
-        print(main(cfg, out, resume=resume))
+        print(main(cfg, out, resume=resume, progress=not quiet))
     except ValueError as e:
         sys.exit(f"error: {e}")
