@@ -1,6 +1,6 @@
-"""Can a seventh element, or the planner's own trials, fix the calibration miss? ``python benchmarks/calibration_probe.py``.
+"""Can a seventh element, or the planner's own trials, fix the calibration miss? ``python studies/calibration_probe.py``.
 
-    python benchmarks/calibration_probe.py [--seeds 0 1 ...] [--models six span bend motion interaction]
+    python studies/calibration_probe.py [--seeds 0 1 ...] [--models six span bend motion interaction]
         [--onpolicy N] [--descents N] [--onpolicy-seed 77] [--trials runs/trials/default]
         [--results runs/evaluate/results.json] [--model runs/default/model.pt]
 

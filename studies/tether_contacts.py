@@ -1,6 +1,6 @@
 """The taut-tether contact feature against the simulated cable: agreement and exposure.
 
-    python benchmarks/tether_contacts.py [--paths 150] [--workers 2] [--seed 0]
+    python studies/tether_contacts.py [--paths 150] [--workers 2] [--seed 0]
         [--results runs/evaluate/results.json] [--planned-trials 60] [--model M]
 
 1. Agreement. Flies ``--paths`` paths drawn like the training paths of ``fit_risk.py``

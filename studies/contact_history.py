@@ -1,6 +1,6 @@
-"""Does the way a path reaches a tether contact change the hazard there? ``python benchmarks/contact_history.py``.
+"""Does the way a path reaches a tether contact change the hazard there? ``python studies/contact_history.py``.
 
-    python benchmarks/contact_history.py [--task green] [--trials 200] [--workers 2] [--seed 55]
+    python studies/contact_history.py [--task green] [--trials 200] [--workers 2] [--seed 55]
         [--results runs/evaluate/results.json] [--trial-dir runs/trials/default]
         [--model M]
 

@@ -1,6 +1,6 @@
 """Does the learned risk rank the RL agent's path and the planner's path the right way round?
 
-    python benchmarks/rl_path_check.py [--task red] [--run runs/rl_red] [--episodes 200]
+    python studies/rl_path_check.py [--task red] [--run runs/rl_red] [--episodes 200]
         [--trials 200] [--results runs/evaluate/results.json] [--model M]
 
 The agent (``--run``, a train_rl.py folder) flies ``--episodes`` greedy episodes to the
