@@ -44,9 +44,53 @@ __all__ = [
     "yaml_problem",
     "config_hash",
     "DEFAULT_CONFIG_PATH",
+    "packaged_config",
+    "resolve_config",
 ]
 
-DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "configs" / "staircase.yaml"
+CONFIG_PACKAGE = "risk_aware_configs"
+"""The installed package of ``configs/`` (pyproject.toml maps it onto that folder)."""
+
+
+def packaged_config(name: str) -> Path:
+    """Path of the shipped config file ``name`` (e.g. ``"staircase.yaml"``): the checkout's
+    ``configs/`` in an editable install, site-packages after ``pip install .``.
+
+    Raises
+    ------
+    ConfigError
+        No shipped config has that name (the message lists those that exist).
+    """
+    from importlib.resources import files
+
+    try:
+        root = files(CONFIG_PACKAGE)
+    except ModuleNotFoundError:  # a bare source tree, not installed: the folder beside envs/
+        root = Path(__file__).resolve().parent.parent / "configs"
+    f = root / name
+    if not f.is_file():
+        have = sorted(p.name for p in root.iterdir() if p.name.endswith(".yaml"))
+        raise ConfigError(f"no shipped config {name!r}; the shipped ones are {have}")
+    return Path(str(f))
+
+
+def resolve_config(path: str | Path) -> Path:
+    """A config path as a user gives it: absolute as given; relative, against the current
+    directory; and ``configs/NAME`` that is not there is the shipped config ``NAME``
+    (:func:`packaged_config`), so the defaults work from any directory."""
+    p = Path(path)
+    if p.is_absolute() or p.exists():
+        return p
+    if len(p.parts) == 2 and p.parts[0] == "configs":
+        try:
+            return packaged_config(p.name)
+        except ConfigError:
+            pass
+    return p
+
+
+DEFAULT_CONFIG_PATH = packaged_config("staircase.yaml")
+"""The default scene: ``configs/staircase.yaml`` as shipped."""
 
 
 class ConfigError(ValueError):
@@ -737,10 +781,10 @@ def load_config(path: str | Path | None = None, overlay: str | Path | None = Non
     """
     if path is not None and not isinstance(path, (str, Path)):
         raise ConfigError(f"config must be a StairConfig or a YAML path, got {type(path).__name__} {path!r}")
-    path = Path(path) if path is not None else DEFAULT_CONFIG_PATH
+    path = resolve_config(path) if path is not None else DEFAULT_CONFIG_PATH
     data = read_yaml(path)
     if overlay is not None:
-        data = _deep_merge(data, read_yaml(overlay, "overlay file"))
+        data = _deep_merge(data, read_yaml(resolve_config(overlay), "overlay file"))
     try:
         cfg = from_dict(data)
     except ConfigError as exc:

@@ -337,6 +337,9 @@ def test_env_checkers_pass_without_warnings():
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        # The checker also builds a render_mode="human" env; headless, that one says no window
+        # will open (test_human_render_without_a_display_warns), which is not a contract problem.
+        warnings.filterwarnings("ignore", message='render_mode="human" needs a display')
         env = gym.make("TetheredStair-v0")
         check_env(env.unwrapped)
         sb3_check(env.unwrapped, warn=True)

@@ -73,7 +73,7 @@ def test_rl_settings_are_checked_where_they_enter(over, key):
 
 
 # -- 10: resume past a truncated checkpoint -----------------------------------------------------
-def test_resume_falls_back_past_a_truncated_checkpoint(tmp_path, capsys):
+def test_resume_falls_back_past_a_truncated_checkpoint(tmp_path, capsys, caplog):
     """A checkpoint cut short by a crash mid-save is named and skipped; the run resumes from
     the newest one that loads; with none loading, the error lists them."""
     from training import train_rl
@@ -89,9 +89,11 @@ def test_resume_falls_back_past_a_truncated_checkpoint(tmp_path, capsys):
     capsys.readouterr()
 
     longer = C.load(train_rl.RLConfig, None, {**C.to_dict(cfg), "total_timesteps": 96})
-    train_rl.main(longer, out=tmp_path, resume=True)
+    with caplog.at_level("WARNING", logger="risk_aware"):
+        train_rl.main(longer, out=tmp_path, resume=True)
     err = capsys.readouterr().err
-    assert "warning" in err and newest.name in err and "Traceback" not in err
+    said = [r.getMessage() for r in caplog.records if r.name == "risk_aware"]
+    assert any("warning" in m and newest.name in m for m in said) and "Traceback" not in err
     info = json.loads((tmp_path / "train.json").read_text())
     assert info["resumed_from_steps"] == 32 and info["env_steps"] == 96
 

@@ -50,8 +50,6 @@ from training.shards import (
     write_shard,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
-
 __all__ = ["CollectConfig", "CollectionLockedError", "check_scene", "plan_paths", "collect", "fly_paths", "trial_seed",
            "main", "LOCK_FILE"]
 
@@ -144,9 +142,13 @@ def check_scene(scene: str, physics: str | None = None) -> Path:
     return f
 
 
-def resolve(path: str) -> Path:
-    p = Path(path)
-    return p if p.is_absolute() else ROOT / p
+def resolve(path: str | Path) -> Path:
+    """A user path (config, scene, run or trial folder): absolute as given; relative, against
+    the current directory; a ``configs/NAME`` not there is the shipped config NAME
+    (:func:`envs.config.resolve_config`)."""
+    from envs.config import resolve_config
+
+    return resolve_config(path).absolute()  # absolute: workers (on other nodes too) get the same file
 
 
 def plan_paths(cfg: CollectConfig) -> list[dict]:

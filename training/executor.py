@@ -35,7 +35,6 @@ Backends
 from __future__ import annotations
 
 import os
-import queue as _queue
 import socket
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -72,8 +71,10 @@ def tick(n: int = 1) -> None:
     outside a pool."""
     if _TICKS is not None and n:
         try:
-            _TICKS.put_nowait((_CHUNK, n))
-        except Exception:  # a full or closed queue never fails a trial  # noqa: BLE001
+            # A blocking put: the tick is in the driver's queue before the chunk's result
+            # leaves the worker, so the bar has every tick of a chunk when the chunk is done.
+            _TICKS.put((_CHUNK, n))
+        except Exception:  # a closed queue never fails a trial  # noqa: BLE001
             pass
 
 
@@ -249,7 +250,7 @@ class Executor:
         while todo:
             if self._pool is None:
                 ctx = get_context("spawn")
-                self._queue = ctx.Queue()
+                self._queue = ctx.SimpleQueue()
                 self._pool = ProcessPoolExecutor(min(self.workers, len(todo)), mp_context=ctx,
                                                  initializer=_process_init,
                                                  initargs=(self._queue, self.init, self.initargs))
@@ -348,12 +349,12 @@ class _Ticks:
         self.bar.update(n)
 
     def drain(self, q) -> None:
-        while True:
-            try:
-                i, n = q.get_nowait()
-            except (_queue.Empty, OSError, EOFError, ValueError):
-                return
-            self._add(i, n)
+        try:
+            while not q.empty():
+                i, n = q.get()
+                self._add(i, n)
+        except (OSError, EOFError, ValueError):  # a queue of a pool that is gone
+            return
 
     def drain_ray(self, q) -> None:
         try:
