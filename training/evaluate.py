@@ -26,6 +26,7 @@ import argparse
 import json
 import os
 import shlex
+import shutil
 import sys
 import time
 from collections import Counter
@@ -51,6 +52,8 @@ its actions, as in training (each episode's draws seeded by the episode seed);
 ``rl_per_task``: per task, the greedy policy of an agent trained on that task alone."""
 RL_METHODS = {"rl": True, "rl_stochastic": False, "rl_per_task": True}  # method -> deterministic
 README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
+README_FIGURE = "docs/figures/planned_paths.png"
+"""Where ``--readme`` also puts the run's ``paths.png`` (the README shows it)."""
 CALIBRATION_TOLERANCE = 0.03
 """How far outside the Wilson CI a predicted path risk may lie and still count as calibrated."""
 
@@ -311,6 +314,11 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
     figures.eval_failures(out_dir / "failures.png", scene, results)
     if readme:
         update_readme(resolve("README.md"), table, cmd=readme_cmd)
+        fig = resolve(README_FIGURE)
+        fig.parent.mkdir(parents=True, exist_ok=True)
+        tmp = fig.with_name(f".{fig.name}.tmp")
+        shutil.copyfile(out_dir / "paths.png", tmp)
+        tmp.replace(fig)  # the README's figure: the planned paths coloured by state risk
     return out_dir
 
 
