@@ -55,14 +55,23 @@ def target(profile: dict) -> dict:
     }
 
 
-def main(trials: int = 200, workers: int = 2, physics: str | None = DEFAULT_PHYSICS, only=None, out: str | None = None) -> dict:
+def main(trials: int = 200, workers: int = 2, physics: str | None = DEFAULT_PHYSICS, only=None, out: str | None = None,
+         which=None) -> dict:
+    """The profile per channel setting (``which``: a subset of :func:`settings`' names)."""
     if trials < 1:
         raise ValueError(f"--trials must be >= 1, got {trials}")
+    known = settings()
+    unknown = sorted(set(which or ()) - set(known))
+    if unknown:
+        raise ValueError(f"unknown setting(s) {unknown}; settings are {sorted(known)}")
     res: dict = {"trials": trials, "physics": physics, "settings": {}}
-    for name, off in settings().items():
+    for name, off in known.items():
+        if which and name not in which:
+            continue
         prof = fp.main(trials, workers, viewpoint_trials=0, physics=physics, off=off, quiet=True, only=only)
         res["settings"][name] = {"off": list(off), "profile": prof, "target": target(prof)}
-    res["target_localisation_only"] = res["settings"]["localisation_only"]["target"]
+    if "localisation_only" in res["settings"]:
+        res["target_localisation_only"] = res["settings"]["localisation_only"]["target"]
     if out is not None:
         d = prepare_out(out)
         write_text(d / "ablation.json", json.dumps(res, indent=1))
@@ -76,8 +85,10 @@ if __name__ == "__main__":
     ap.add_argument("--physics", default=DEFAULT_PHYSICS, help="simulator overlay merged over the scene file")
     ap.add_argument("--only", nargs="*", default=None, help="families to fly (default all)")
     ap.add_argument("--out", default=None, help="also write ablation.json here")
+    ap.add_argument("--settings", nargs="*", default=None,
+                    help="channel settings to run (default all: all_on, each channel off, localisation_only)")
     a = ap.parse_args()
     try:
-        print(json.dumps(main(a.trials, a.workers, a.physics, a.only, a.out)))
+        print(json.dumps(main(a.trials, a.workers, a.physics, a.only, a.out, a.settings)))
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None

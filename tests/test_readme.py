@@ -20,3 +20,21 @@ def test_ci_runs_the_readme_test_command_word_for_word():
     ci = ROOT.joinpath(".ci", "run").read_text().splitlines()
     assert _commands()[1] in [ln.strip() for ln in ci]
     assert "set -euo pipefail" in ci
+
+
+def _snippets(text: str) -> list[str]:
+    import re
+
+    return re.findall(r"```python\n(.*?)```", text, flags=re.S)
+
+
+def test_readme_snippets_run_from_another_directory(tmp_path):
+    """The README's "Use it" snippets run as written, from a directory that is not the checkout."""
+    import subprocess
+    import sys
+
+    snippets = _snippets(ROOT.joinpath("README.md").read_text())
+    assert len(snippets) >= 2
+    for code in snippets:
+        r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, f"snippet failed:\n{code}\n{r.stderr[-2000:]}"
