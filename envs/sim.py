@@ -1,9 +1,10 @@
 """One tethered-UAV flight in pybullet: scene + quadrotor + controller + tether +
 disturbances + failure detector, stepped at ``physics_hz`` with control at ``control_hz``.
 
-``StairSim`` owns one pybullet DIRECT (or GUI) client; several live in one process. Each
-trial starts with ``p.resetSimulation`` and a rebuild (a few ms), so a trial depends only
-on its seed. Contacts and ray casts are read once per control step (not per physics
+``StairSim`` owns one pybullet DIRECT (or GUI) client; several live in one process. The
+static scene is built once per client; each trial removes the previous UAV, cable and
+constraints and builds them afresh, so a trial depends only on its seed (the records are
+the same as with ``p.resetSimulation`` and a full rebuild: docs/simulator.md, Speed). Contacts and ray casts are read once per control step (not per physics
 step): at 48 Hz and < 1 m/s the UAV moves < 2 cm between checks, and the contact
 manifold persists across steps, so no collision is missed.
 
@@ -101,6 +102,7 @@ class StairSim:
         self.link_seconds = 0.0  # [link s] touching links integrated over time, since reset
         self.uav: Quadrotor | None = None
         self.tether: Tether | None = None
+        self._scene_ids: set[int] | None = None  # the static scene's bodies, once built
 
     # -- lifecycle ----------------------------------------------------------------------------
     def close(self) -> None:
@@ -112,10 +114,11 @@ class StairSim:
         self.client = -1
 
     def reset(self, start_cell, rng: np.random.Generator) -> str | None:
-        """Rebuild the world with the UAV hovering at ``start_cell``; hold there for
-        ``sim.start_hold`` (finishing state 0). Returns a failure reason or None."""
+        """Put a fresh UAV and cable at ``start_cell`` (the static scene is built on the first
+        call and kept); hold there for ``sim.start_hold`` (finishing state 0). Returns a
+        failure reason or None."""
         cfg, c = self.cfg, self.client
-        if getattr(self, "_scene_ids", None) is not None:
+        if self._scene_ids is not None:
             for i in reversed(range(p.getNumConstraints(physicsClientId=c))):
                 p.removeConstraint(p.getConstraintUniqueId(i, physicsClientId=c), physicsClientId=c)
             ids = [p.getBodyUniqueId(i, physicsClientId=c) for i in range(p.getNumBodies(physicsClientId=c))]

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import os
 import socket
-import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -372,12 +371,3 @@ class _Ticks:
         if n and self.bar is not None:
             self.bar.update(-n)
 
-
-def wait_for(predicate: Callable[[], bool], timeout: float, period: float = 0.05) -> bool:
-    """Poll ``predicate`` until true or ``timeout`` seconds pass (tests)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(period)
-    return predicate()
