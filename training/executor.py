@@ -181,7 +181,8 @@ class Executor:
         self.init, self.initargs, self.backend = init, tuple(initargs), backend
         self.address, self.retries = address, retries
         self.workers = workers
-        self._pool = None
+        self._pool = None  # process backend: the ProcessPoolExecutor, made on the first run
+        self._actors: dict | None = None  # ray backend: worker key -> actor, made on the first run
         self._ray_started = False
         if backend == "ray":
             self._connect()
@@ -203,9 +204,9 @@ class Executor:
         else:
             import ray
 
-            for a in self._actors.values() if self._pool is not None else ():
+            for a in (self._actors or {}).values():
                 ray.kill(a)
-            self._pool = None
+            self._actors = None
             if self._ray_started and ray.is_initialized():
                 ray.shutdown()
             self._ray_started = False
@@ -295,12 +296,11 @@ class Executor:
         from training.shards import code_version
 
         mine = code_version()
-        if self._pool is None:
+        if self._actors is None:
             self._ticks = Queue()
             actor = ray.remote(num_cpus=1, max_restarts=0)(_RayWorker)
             self._new_actor = lambda: actor.remote(self.init, self.initargs, self._ticks)
             self._actors = {k: self._new_actor() for k in range(self.workers)}
-            self._pool = True
         todo = list(range(len(chunks)))[::-1]
         idle = list(self._actors)
         running: dict = {}  # ref -> (actor key, chunk index)
