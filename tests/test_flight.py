@@ -157,3 +157,19 @@ def test_env_carries_velocity_from_step_to_step_and_is_seeded():
     o1, o2 = run(), run()
     assert np.array_equal(o1, o2)
     assert np.linalg.norm(o1[1, 3:6]) > 0.2  # still moving after a step that was not the goal
+
+
+def test_gap_is_the_narrowest_opposite_ray_pair():
+    """StairSim._sense writes the gap out pair by pair; it must be the pairs of _OPPOSITE_PAIRS,
+    and every pair must be two opposite directions."""
+    import inspect
+
+    import numpy as np
+
+    from envs import sim as S
+
+    for i, j in S._OPPOSITE_PAIRS:
+        assert np.allclose(S.RAY_DIRECTIONS[i], -S.RAY_DIRECTIONS[j])
+    src = inspect.getsource(S.StairSim._sense)
+    written = {tuple(int(k) for k in m) for m in __import__("re").findall(r"r\[(\d+)\] \+ r\[(\d+)\]", src)}
+    assert written == set(S._OPPOSITE_PAIRS)
