@@ -21,25 +21,22 @@ prediction is inside the CI and within 0.03 of it (``training.evaluate``'s toler
 the counts of such paths. Prints the result as one JSON line, writes it to
 ``OUT/transfer.json`` and a figure of predicted vs observed risk to ``OUT/transfer.png``.
 
-``--free-width`` also refits the model with a seventh element beyond the paper's six, the
-free width (:func:`risk.features.free_width_field`: the narrowest free width [m] through a
-cell, which the simulator's gap turbulence depends on and no paper feature sees), and
-scores it beside the model on the same held-out paths and trials. The refit uses the
-model's OWN training trials (``collect.out`` of the ``fit_risk.py`` run config stored in the
-model file, checked to be complete and of the model's collection hash), fit_risk's
-train / validation split, hyper-parameters and seed (:func:`training.fit_risk.split_trials`,
-:func:`training.fit_risk.trial_batch`), the free width computed in the training scene (its
-grid under the collection's simulator overlay) and, for the held-out paths, in the new
-scene. The failure reasons whose cause sets the free width joins are
-:data:`TURBULENCE_REASONS` (what confined-flow turbulence does to the UAV). An interaction
-model (``model.interaction``) is refitted WITHOUT its joint head, which ``LearnedRisk``
-builds only over the six paper features in order; the JSON says so, and then also holds
-``control_six``, the six elements refitted the same way, so the free width is compared
-with a model that differs from it in that feature alone. Results under ``free_width``:
-``learned`` (ECE, Brier), ``inside_ci`` / ``within_tolerance`` path counts, ``in_scene`` (ECE,
-Brier on the training scene's held-out eval trials, for the model and the refit), the fit's
-epochs and losses; per path ``predicted_free_width``, ``inside_ci_free_width`` and
-``within_tolerance_free_width``.
+``--free-width`` also refits the model with one more element beyond its own, the free
+width (:func:`risk.features.free_width_field`: the narrowest free width [m] through a cell,
+which the simulator's gap turbulence depends on and no paper feature sees), and scores it
+beside the model on the same held-out paths and trials. The refit uses the model's OWN
+training trials (``collect.out`` of the ``fit_risk.py`` run config stored in the model file,
+checked to be complete and of the model's collection hash), fit_risk's train / validation
+split, hyper-parameters, seed and model kind (a joint head sees the free width too)
+(:func:`training.fit_risk.split_trials`, :func:`training.fit_risk.trial_batch`), the free
+width computed in the training scene (its grid under the collection's simulator overlay)
+and, for the held-out paths, in the new scene. So the refit differs from the model in that
+column alone. The failure reasons whose cause sets the free width joins are
+:data:`TURBULENCE_REASONS` (what confined-flow turbulence does to the UAV). Results under
+``free_width``: ``learned`` (ECE, Brier), ``inside_ci`` / ``within_tolerance`` path counts,
+``in_scene`` (ECE, Brier on the training scene's held-out eval trials, for the model and the
+refit), the fit's epochs and losses; per path ``predicted_free_width``,
+``inside_ci_free_width`` and ``within_tolerance_free_width``.
 """
 
 from __future__ import annotations
@@ -56,7 +53,7 @@ import torch
 
 import envs
 import risk
-from risk.features import free_width_column
+from risk.features import FREE_WIDTH
 from risk.learned import LearnedRisk, fit_learned_risk
 from training import atomic
 from training import config as C
@@ -68,7 +65,6 @@ from training.shards import PLAN_FILE, ShardPlan, Trials, load_trials
 
 FIT_CONFIG = "configs/fit_risk.yaml"
 CURVES = "configs/risk_curves.yaml"
-FREE_WIDTH = "free_width"
 TURBULENCE_REASONS = ("collision_wall", "collision_railing", "oscillation")
 """Failure reasons the free width joins the cause sets of: gap turbulence pushes the UAV into
 a surface (a collision) or shakes it past the tilt / tracking limits (oscillation)."""
@@ -136,17 +132,9 @@ def scene_context(scene: str | Path, physics: str | None = None) -> risk.Feature
 
 
 def model_rows(names: tuple[str, ...], ctx: risk.FeatureContext):
-    """``(features, cells) -> rows`` of a model's input columns ``names``: the columns of the
-    paper's six (``features``, (n, 6), columns FEATURE_NAMES) it uses, then the free width in
-    ``ctx`` at ``cells`` if it is one of ``names`` (last)."""
-    extra = names[-1:] == (FREE_WIDTH,)
-    cols = [risk.FEATURE_NAMES.index(n) for n in (names[:-1] if extra else names)]
-
-    def rows(features: np.ndarray, cells) -> np.ndarray:
-        f = np.asarray(features)[:, cols]
-        return np.column_stack([f, free_width_column(ctx, cells)]) if extra else f
-
-    return rows
+    """``(features, cells) -> rows`` of a model's input columns ``names`` from a trial's
+    paper features and cells in ``ctx`` (:func:`risk.feature_rows`)."""
+    return lambda features, cells: risk.feature_rows(ctx, cells, names, features)
 
 
 def predictions(ctx: risk.FeatureContext, model: LearnedRisk, plans: list[dict],
@@ -155,12 +143,11 @@ def predictions(ctx: risk.FeatureContext, model: LearnedRisk, plans: list[dict],
     ``refits`` (by its key)."""
     hand = risk.paper_elements(ctx, risk.load_curves(resolve(CURVES)))
     models = {"learned": model} | (refits or {})
-    rows = {k: model_rows(m.feature_names, ctx) for k, m in models.items()}
     out: dict[str, list] = {k: [] for k in (*models, "default_curves")}
     for p in plans:
         feats = risk.path_features(ctx, p["cells"])
         for k, m in models.items():
-            out[k].append(risk.path_risk(m.risk(rows[k](feats, p["cells"]))))
+            out[k].append(risk.path_risk(m.risk(m.rows(ctx, p["cells"], feats))))
         out["default_curves"].append(risk.path_risk(risk.risk_table(p["cells"], hand)))
     return {k: np.array(v) for k, v in out.items()}
 
@@ -212,47 +199,37 @@ def cause_sets(causes: dict[str, list[str]], names: tuple[str, ...]) -> dict[str
 
 
 def refit(model: LearnedRisk, model_path: Path) -> dict:
-    """Refit the model's kind on its own training trials with the free width as a seventh
-    column (and, for an interaction model, the six without the joint head as the control).
+    """Refit the model's kind on its own training trials with the free width as one more
+    column.
 
-    Returns ``{"models": {key: LearnedRisk}, "info": {...}}``, keys ``free_width`` and, for
-    an interaction model, ``control_six``. ``info`` is what the JSON reports of the fits:
-    feature names, interaction, note, trials folder, trial counts, cause sets, ``fit``
-    (epochs, losses; ``control_six.fit`` for the control) and ``in_scene``: ECE / Brier on
-    the training scene's held-out eval trials of the model and of each refit."""
+    Returns ``{"models": {"free_width": LearnedRisk}, "info": {...}}``. ``info`` is what the
+    JSON reports of the fit: feature names, interaction, trials folder, trial counts, cause
+    sets, ``fit`` (epochs, losses) and ``in_scene``: ECE / Brier on the training scene's
+    held-out eval trials of the model and of the refit."""
     cfg = fit_config(model, model_path)
     trials, plans = training_trials(cfg, model, model_path)
     ctx = scene_context(cfg.collect.scene, cfg.collect.physics)
     masks = split_trials(trials, plans, cfg.seed, cfg.model.val_fraction)
-    six = tuple(model.feature_names)
-    sets = {FREE_WIDTH: six + (FREE_WIDTH,)} | ({"control_six": six} if model.interaction else {})
+    own_names = tuple(model.feature_names)
+    names = own_names + (FREE_WIDTH,)
+    run_causes = cfg.element_causes()
     m = cfg.model
-    info: dict = {"feature_names": list(sets[FREE_WIDTH]), "interaction": False,
+    info: dict = {"feature_names": list(names), "interaction": model.interaction,
                   "trials_folder": str(resolve(cfg.collect.out)),
                   "trials": {k: int(v.sum()) for k, v in zip(("train", "val", "eval"), masks)},
-                  "causes": cause_sets(cfg.causes, sets[FREE_WIDTH])}
-    if model.interaction:
-        info["note"] = ("the model has the interaction element; LearnedRisk builds its joint head only over the "
-                        "six paper features, so the free-width model is refitted without it, and control_six is "
-                        "the six refitted the same way (no joint head)")
-    own = trial_batch(trials.select(masks[2]), cause_sets(cfg.causes, six), six, model_rows(six, ctx))
+                  "causes": cause_sets(run_causes, names)}
+    own = trial_batch(trials.select(masks[2]), cause_sets(run_causes, own_names), own_names,
+                      model_rows(own_names, ctx))
     with torch.no_grad():
         info["in_scene"] = {"model": _ece_brier(model.path_risk(own).numpy(), own)}
-    models = {}
-    for key, names in sets.items():
-        causes = cause_sets(cfg.causes, names)
-        tb, vb, eb = (trial_batch(trials.select(k), causes, names, model_rows(names, ctx)) for k in masks)
-        fit = fit_learned_risk(tb, vb, feature_names=names, hidden=m.hidden, lr=m.lr, max_epochs=m.max_epochs,
-                               patience=m.patience, batch_size=m.batch_size, seed=cfg.seed, interaction=False)
-        models[key] = fit.model
-        with torch.no_grad():
-            info["in_scene"][key] = _ece_brier(fit.model.path_risk(eb).numpy(), eb)
-        stats = {"epochs": fit.epochs, "train_nll": fit.train_nll, "val_nll": fit.val_nll}
-        if key == FREE_WIDTH:
-            info["fit"] = stats
-        else:
-            info[key] = {"fit": stats}
-    return {"models": models, "info": info}
+    causes = cause_sets(run_causes, names)
+    tb, vb, eb = (trial_batch(trials.select(k), causes, names, model_rows(names, ctx)) for k in masks)
+    fit = fit_learned_risk(tb, vb, feature_names=names, hidden=m.hidden, lr=m.lr, max_epochs=m.max_epochs,
+                           patience=m.patience, batch_size=m.batch_size, seed=cfg.seed, interaction=model.interaction)
+    with torch.no_grad():
+        info["in_scene"][FREE_WIDTH] = _ece_brier(fit.model.path_risk(eb).numpy(), eb)
+    info["fit"] = {"epochs": fit.epochs, "train_nll": fit.train_nll, "val_nll": fit.val_nll}
+    return {"models": {FREE_WIDTH: fit.model}, "info": info}
 
 
 def _ece_brier(pred: np.ndarray, batch) -> dict[str, float]:
@@ -312,12 +289,8 @@ def calibration(predicted: np.ndarray, failed: np.ndarray) -> dict:
 
 
 def free_width_result(pred: dict[str, np.ndarray], failed: np.ndarray, info: dict) -> dict:
-    """The ``free_width`` entry of the JSON: the refits' ``info`` with the :func:`calibration`
-    of the free-width model (and under ``control_six`` that of the control, if fitted)."""
-    out = info | calibration(pred[FREE_WIDTH], failed)
-    if "control_six" in pred:
-        out["control_six"] = info["control_six"] | calibration(pred["control_six"], failed)
-    return out
+    """The ``free_width`` entry of the JSON: the refit's ``info`` with its :func:`calibration`."""
+    return info | calibration(pred[FREE_WIDTH], failed)
 
 
 def figure(path: Path, rows: list[dict], title: str) -> None:

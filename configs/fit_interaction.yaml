@@ -1,7 +1,6 @@
 # python training/fit_risk.py --config configs/fit_interaction.yaml   (~25 min on 2 cores)
-# The model evaluate.py plans with: the six elements plus the interaction element (a joint
-# head over all six features, risk.learned), fitted on five times the training paths of
-# the default run. The plan draws its paths in order, so the first 160 training paths and
+# The default run's model (the six elements, the interaction element and the stop element;
+# configs/fit_risk.yaml) fitted on five times its training paths. The plan draws its paths in order, so the first 160 training paths and
 # their trials are those of configs/fit_risk.yaml.
 name: interaction
 seed: 0
@@ -20,3 +19,4 @@ model:
   max_epochs: 300
   patience: 25
   interaction: true
+  stop: true

@@ -20,3 +20,8 @@ model:
   # NLL 1.71-1.99 with it against 2.39-2.62 for the paper's six alone (held-out ECE
   # 0.023-0.042 against 0.044-0.066; README, Learned risk).
   interaction: true
+  # The stop element (a flag, 1 at a path's last state): the UAV flies through every state
+  # but the last, where it brakes to rest and hovers until settled, and that state fails far
+  # more often than a pass through the same kind of cell (docs/learned-risk.md). The joint
+  # head sees the flag too. Chosen on the transfer scene's gap, checked on these trials.
+  stop: true

@@ -221,7 +221,12 @@ class _TetherSearch:
         rows[:, :, 5] = float(n_contacts)
         flat = rows.reshape(-1, 6)
         for e in self.joint:
-            r = e.state_risk(flat)
+            goal = getattr(e, "goal", None)  # a joint head that reads the stop flag (1 at the goal)
+            if goal is None:
+                r = e.state_risk(flat)
+            else:
+                stop = np.all(self.cells[idx] == np.asarray(goal, np.float64), axis=1).astype(np.float64)
+                r = e.state_risk(np.column_stack([flat, np.repeat(stop, m)]))
             bad = ~((r >= 0.0) & (r < 1.0))
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])

@@ -21,7 +21,10 @@ fast forms planners use:
 
 :class:`JointFeatureElement` is the one element of all six features at once (an
 interaction, e.g. of the tether's contact with how the UAV moves); it is a traverse
-element with the incremental form, plus ``state_risk(rows)`` on feature rows.
+element with the incremental form, plus ``state_risk(rows)`` on feature rows. With a goal
+its rows may also hold the stop flag (``risk.features.STOP``: 1 at the goal, where the
+UAV stops and hovers). :class:`StopElement` is the element of that flag alone: a locale
+element of the task, since it reads s_i and the goal.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from .curves import DEFAULT_CURVES, LogisticCurve
-from .features import FEATURE_NAMES, FeatureContext, path_features, state_features, turn_angle
+from .features import FEATURE_NAMES, STOP, FeatureContext, path_features, state_features, turn_angle
 from .tether import TetherState
 
 __all__ = [
@@ -44,6 +47,7 @@ __all__ = [
     "ActionFeatureElement",
     "TraverseFeatureElement",
     "JointFeatureElement",
+    "StopElement",
     "paper_elements",
     "check_element",
     "check_history",
@@ -196,6 +200,50 @@ class TraverseFeatureElement(FeatureElement):
         return state.contacts
 
 
+class StopElement:
+    """``r = curve(stop(s_i))``, stop = 1 at the goal and 0 elsewhere: the risk of the state
+    where the UAV stops.
+
+    The UAV flies through every state of a path but the last, where it brakes to rest and
+    hovers until settled (``envs``' continuous flight); that state is riskier than a pass
+    through the same cell (:mod:`risk.features`, ``stop``). On a path a planner returns the
+    last state is the goal (a path never repeats a cell), so the element reads only s_i and
+    the task's goal: category locale, with ``cell_risk()`` = ``curve(0)`` everywhere and
+    ``curve(1)`` at the goal.
+
+    Parameters
+    ----------
+    ctx : FeatureContext
+    goal : sequence of int
+        The goal cell (checked to be a free cell of ``ctx.grid``).
+    curve : callable
+        Stop flag (0.0 or 1.0, vectorised over numpy arrays) -> risk in [0, 1).
+    name : str, default "stop"
+    """
+
+    category = "locale"
+
+    def __init__(self, ctx: FeatureContext, goal, curve, name: str = STOP):
+        if not callable(curve):
+            raise ValueError(f"StopElement {name!r}: curve must be callable, got {type(curve).__name__}")
+        g = ctx.grid.check_path(np.asarray([goal]), r_c=np.inf)[0]  # ValueError naming a bad goal
+        self.ctx, self.goal, self.curve, self.name = ctx, tuple(int(v) for v in g), curve, name
+
+    def __repr__(self) -> str:
+        return f"StopElement({self.name!r}, goal={self.goal})"
+
+    def cell_risk(self) -> np.ndarray:
+        """Per-cell r: ``curve(0)`` everywhere, ``curve(1)`` at the goal (grid shape)."""
+        out = np.full(self.ctx.grid.shape, float(np.asarray(self.curve(np.array([0.0])))[0]))
+        out[self.goal] = float(np.asarray(self.curve(np.array([1.0])))[0])
+        return out
+
+    def __call__(self, history) -> float:
+        h = check_history(history, self.ctx.grid.ndim)
+        flag = 1.0 if tuple(int(v) for v in h[-1]) == self.goal else 0.0
+        return float(np.asarray(self.curve(np.array([flag])))[0])
+
+
 @dataclass(frozen=True)
 class JointState:
     """Summary state of :class:`JointFeatureElement`: the last (up to three) cells and the
@@ -210,9 +258,10 @@ class JointFeatureElement:
 
     ``f(s_i)`` is the (6,) row of :func:`risk.features.state_features` (columns
     :data:`~risk.features.FEATURE_NAMES`: distance [m], visibility, action length [m],
-    turn [rad], tether length [m], tether contacts). A product of one-feature elements
-    cannot say that a contact is safe in a gentle straight move and not in a turn; this
-    element can. It reads the tether, so its category is traverse; its summary state is
+    turn [rad], tether length [m], tether contacts), and with ``goal`` one more column, the
+    stop flag (1.0 when s_i is the goal; see :class:`StopElement`). A product of one-feature
+    elements cannot say that a contact is safe in a gentle straight move and not in a turn;
+    this element can. It reads the tether, so its category is traverse; its summary state is
     the last three cells and the tether (:class:`JointState`), and its merge key the
     tether's contacts (the planner's label holds the cell and the last move already).
 
@@ -220,33 +269,44 @@ class JointFeatureElement:
     ----------
     ctx : FeatureContext
     fn : callable
-        (n, 6) float array of feature rows -> (n,) risks in [0, 1).
+        (n, K) float array of feature rows -> (n,) risks in [0, 1); K = 6, or 7 with ``goal``.
     name : str, default "interaction"
+    goal : sequence of int, optional
+        The task's goal: the rows then end with the stop flag.
     """
 
     category = "traverse"
 
-    def __init__(self, ctx: FeatureContext, fn, name: str = "interaction"):
+    def __init__(self, ctx: FeatureContext, fn, name: str = "interaction", goal=None):
         if not callable(fn):
             raise ValueError(f"JointFeatureElement {name!r}: fn must be callable, got {type(fn).__name__}")
         self.ctx, self.fn, self.name = ctx, fn, name
+        self.goal = None if goal is None else tuple(int(v) for v in ctx.grid.check_path(np.asarray([goal]),
+                                                                                         r_c=np.inf)[0])
+        self.width = len(FEATURE_NAMES) + (self.goal is not None)
 
     def __repr__(self) -> str:
-        return f"JointFeatureElement({self.name!r})"
+        return f"JointFeatureElement({self.name!r})" if self.goal is None else \
+            f"JointFeatureElement({self.name!r}, goal={self.goal})"
 
     def state_risk(self, rows) -> np.ndarray:
-        """Risks of (n, 6) feature rows, shape (n,)."""
+        """Risks of (n, K) feature rows (K = 6, or 7 with the stop flag last), shape (n,)."""
         x = np.asarray(rows, dtype=float)
-        if x.ndim != 2 or x.shape[1] != len(FEATURE_NAMES):
-            raise ValueError(f"{self.name!r}: feature rows must have shape (n, {len(FEATURE_NAMES)}), got {x.shape}")
+        if x.ndim != 2 or x.shape[1] != self.width:
+            raise ValueError(f"{self.name!r}: feature rows must have shape (n, {self.width}), got {x.shape}")
         r = np.asarray(self.fn(x), dtype=float)
         if r.shape != (len(x),):
             raise ValueError(f"{self.name!r}: fn returned shape {r.shape} for {len(x)} rows")
         return r
 
+    def _row(self, six: np.ndarray, cell) -> np.ndarray:
+        if self.goal is None:
+            return six
+        return np.append(six, 1.0 if tuple(int(v) for v in cell) == self.goal else 0.0)
+
     def __call__(self, history) -> float:
         h = check_history(history, self.ctx.grid.ndim)
-        return float(self.state_risk(path_features(self.ctx, h)[-1:])[0])
+        return float(self.state_risk(self._row(path_features(self.ctx, h)[-1], h[-1])[None])[0])
 
     def initial(self, cell) -> JointState:
         c = tuple(int(v) for v in cell)
@@ -257,7 +317,8 @@ class JointFeatureElement:
         return JointState((*state.recent[-2:], c), self.ctx.tether.step(state.tether, c))
 
     def value(self, state: JointState) -> float:
-        return float(self.state_risk(state_features(self.ctx, state.recent, state.tether)[None])[0])
+        six = state_features(self.ctx, state.recent, state.tether)
+        return float(self.state_risk(self._row(six, state.recent[-1])[None])[0])
 
     @staticmethod
     def key(state: JointState):

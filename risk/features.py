@@ -23,11 +23,16 @@ tether_length      m         traverse   taut tether length anchor -> contacts ->
 tether_contacts    count     traverse   number of contact points of the taut tether at s_i.
 =================  ========  =========  =====================================================
 
-Beyond the paper's six, :func:`free_width_field` (``FeatureContext.free_width``,
-:func:`free_width_column`) gives a seventh locale feature, the narrowest free width [m]
-through a cell. It is not in ``FEATURE_NAMES``: the trial records and the models fitted by
-``training/fit_risk.py`` keep the paper's six; studies that add it (``benchmarks/transfer.py
---free-width``) append it as a column of their own.
+Beyond the paper's six, two more features (:data:`EXTRA_FEATURES`), not in ``FEATURE_NAMES``
+(the trial records keep the paper's six; :func:`feature_rows` appends them from the cells):
+
+* ``stop`` (flag, locale given the goal): 1 at the path's last state, 0 elsewhere. The
+  simulated UAV flies through every state but the last, where it brakes to rest and hovers
+  until settled; the paper's features do not say which state that is. On a planned path the
+  last state is the goal (a path never repeats a cell), so an element of it is a locale
+  element of the task (:class:`risk.StopElement`).
+* ``free_width`` [m] (locale): :func:`free_width_field` (``FeatureContext.free_width``,
+  :func:`free_width_column`), the narrowest free width through a cell.
 
 The locale features and the planners' viability use ``FeatureContext.grid``, the
 configuration space of the UAV (obstacles grown by its radius). The taut tether wraps
@@ -56,6 +61,11 @@ __all__ = [
     "visibility_field",
     "free_width_field",
     "free_width_column",
+    "STOP",
+    "FREE_WIDTH",
+    "EXTRA_FEATURES",
+    "stop_column",
+    "feature_rows",
     "action_length",
     "turn_angle",
     "path_features",
@@ -195,6 +205,56 @@ def free_width_column(ctx: FeatureContext, path) -> np.ndarray:
     """
     p = ctx.grid.check_path(path, r_c=np.inf)
     return ctx.free_width[tuple(p.T)]
+
+
+STOP = "stop"
+FREE_WIDTH = "free_width"
+EXTRA_FEATURES: tuple[str, ...] = (STOP, FREE_WIDTH)
+"""Features beyond the paper's six that :func:`feature_rows` computes (module docstring)."""
+
+
+def stop_column(path) -> np.ndarray:
+    """(n+1,) stop flag of each state of ``path`` (an (n+1, dim) array of states): 1.0 at
+    the last state, where the UAV stops and hovers until settled, 0.0 elsewhere."""
+    n = len(path)
+    if n < 1:
+        raise ValueError("path must hold at least one state")
+    out = np.zeros(n)
+    out[-1] = 1.0
+    return out
+
+
+def feature_rows(ctx: FeatureContext | None, path, names, features=None) -> np.ndarray:
+    """(n+1, len(names)) feature rows of ``path``, columns ``names``: any of the paper's six
+    (:data:`FEATURE_NAMES`) and of :data:`EXTRA_FEATURES`, in any order.
+
+    ``features``: the path's (n+1, 6) paper features if already known (a trial record's),
+    else computed with :func:`path_features`. ``ctx`` may be None when ``features`` are given
+    and no column needs the scene (``free_width`` does); the path is then not checked.
+    Raises ValueError naming an unknown feature, a missing ``ctx``, or (from
+    :meth:`OccupancyGrid.check_path`) an occupied, out-of-grid or repeated state.
+    """
+    unknown = [n for n in names if n not in FEATURE_NAMES and n not in EXTRA_FEATURES]
+    if unknown:
+        raise ValueError(f"unknown features {unknown}; known: {FEATURE_NAMES + EXTRA_FEATURES}")
+    if ctx is None and (features is None or FREE_WIDTH in names):
+        raise ValueError(f"feature_rows of {list(names)} needs the scene's FeatureContext (ctx) "
+                         + ("for the free width" if features is not None else "to compute the paper features"))
+    p = np.asarray(path) if ctx is None else ctx.grid.check_path(path, r_c=np.inf)
+    if p.ndim != 2:
+        raise ValueError(f"path must be an (n+1, dim) array of states, got shape {p.shape}")
+    six = path_features(ctx, p) if features is None else np.asarray(features, dtype=float)
+    if six.shape != (len(p), len(FEATURE_NAMES)):
+        raise ValueError(f"features must have shape ({len(p)}, {len(FEATURE_NAMES)}) for this path, got {six.shape}")
+    cols = []
+    for n in names:
+        if n == STOP:
+            cols.append(stop_column(p))
+        elif n == FREE_WIDTH:
+            cols.append(ctx.free_width[tuple(p.T)])
+        else:
+            cols.append(six[:, FEATURE_NAMES.index(n)])
+    return np.column_stack(cols) if cols else np.zeros((len(p), 0))
 
 
 def _visibility_offsets(ndim: int) -> np.ndarray:

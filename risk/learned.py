@@ -20,6 +20,11 @@ With ``interaction=True`` the model has one more element, ``"interaction"``: a j
 product of one-feature elements cannot express (a tether contact that is safe in a gentle
 straight move and not in a turn). It is in every failure's cause set C, and its element is
 a :class:`risk.JointFeatureElement`.
+
+Besides the paper's six, a model may have heads for the features of
+:data:`risk.features.EXTRA_FEATURES` (``stop``: the path's last state, where the UAV stops
+and hovers; ``free_width``), after the six when it has the joint head, which then sees them
+too. :meth:`LearnedRisk.rows` gives a path's input rows in the model's columns.
 """
 
 from __future__ import annotations
@@ -37,8 +42,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .elements import FeatureElement, JointFeatureElement, paper_elements
-from .features import FEATURE_NAMES, FeatureContext
+from .elements import JointFeatureElement, StopElement, paper_elements
+from .features import FEATURE_NAMES, FREE_WIDTH, STOP, FeatureContext, feature_rows
 from .model_file import (
     MODEL_FORMAT,
     _check_blob,
@@ -203,7 +208,8 @@ class LearnedRisk(nn.Module):
     config : dict, optional
         The resolved configuration the model was trained with (saved with it).
     interaction : bool, default False
-        Add the joint head over all features (the ``"interaction"`` element, last column).
+        Add the joint head over all features (the ``"interaction"`` element, last column);
+        it needs the six paper features first, in order, then any extra features.
     """
 
     def __init__(self, feature_names: Sequence[str] = FEATURE_NAMES, hidden: int = 16, mean=None, std=None, config=None,
@@ -214,10 +220,8 @@ class LearnedRisk(nn.Module):
         k = len(self.feature_names)
         self.heads = _Heads(k, self.hidden)
         self.interaction = bool(interaction)
+        check_feature_names(self.feature_names, self.interaction)
         if self.interaction:
-            if tuple(self.feature_names) != FEATURE_NAMES:
-                raise ValueError(f"the interaction head needs the six features {FEATURE_NAMES} in order, "
-                                 f"got {self.feature_names}")
             self.joint = nn.Sequential(nn.Linear(k, self.hidden), nn.Tanh(), nn.Linear(self.hidden, self.hidden),
                                        nn.Tanh(), nn.Linear(self.hidden, 1))
             with torch.no_grad():
@@ -310,12 +314,36 @@ class LearnedRisk(nn.Module):
         with torch.no_grad():
             return torch.sigmoid(self(torch.as_tensor(np.asarray(features), dtype=torch.float32)).double()).numpy()
 
-    def elements(self, ctx: FeatureContext) -> list[FeatureElement]:
+    def rows(self, ctx: FeatureContext, path, features=None) -> np.ndarray:
+        """(n+1, K) input rows of ``path`` in this model's columns (:attr:`feature_names`):
+        :func:`risk.features.feature_rows`; ``features`` = the path's paper features if known."""
+        return feature_rows(ctx, path, self.feature_names, features)
+
+    def elements(self, ctx: FeatureContext, goal=None) -> list:
         """Risk elements with the learned curves (and the interaction element), accepted by
-        every planner, in the order of :attr:`element_names`."""
-        els: list = paper_elements(ctx, curves={n: self.curve(n) for n in self.feature_names}, names=self.feature_names)
+        every planner, in the order of :attr:`element_names`.
+
+        A model with a ``stop`` head needs the task's ``goal`` (its element and the joint
+        head's stop column are 1 there: :class:`risk.StopElement`); without one, ``goal`` is
+        ignored. A ``free_width`` head has no planner element yet (ValueError)."""
+        names = self.feature_names
+        if FREE_WIDTH in names:
+            raise ValueError(f"model has a {FREE_WIDTH!r} head, which has no planner element; plan with a model "
+                             f"of the features {FEATURE_NAMES + (STOP,)}")
+        if STOP in names and goal is None:
+            raise ValueError(f"model has a {STOP!r} head (the state where the UAV stops): "
+                             "elements(ctx, goal=...) needs the task's goal cell")
+        if self.interaction and names != FEATURE_NAMES and names != FEATURE_NAMES + (STOP,):
+            raise ValueError(f"the joint element reads the features {FEATURE_NAMES} (+ {STOP!r}), got {names}")
+        els: list = []
+        for n in names:
+            if n == STOP:
+                els.append(StopElement(ctx, goal, self.curve(n)))
+            else:
+                els.extend(paper_elements(ctx, curves={n: self.curve(n)}, names=(n,)))
         if self.interaction:
-            els.append(JointFeatureElement(ctx, self.joint_risk, name=INTERACTION))
+            els.append(JointFeatureElement(ctx, self.joint_risk, name=INTERACTION,
+                                           goal=goal if STOP in names else None))
         return els
 
     # -- persistence --------------------------------------------------------------------------
@@ -446,6 +474,20 @@ class LearnedRisk(nn.Module):
                 raise ValueError(f"model file {path} was trained with an incompatible config ({lines})")
         model.eval()
         return model
+
+
+def check_feature_names(names: Sequence[str], interaction: bool = False) -> None:
+    """ValueError unless ``names`` are distinct non-empty strings and, with the joint head,
+    begin with the six paper features in order. Names beyond :data:`FEATURE_NAMES` and
+    :data:`EXTRA_FEATURES` are a study's own columns: such a model fits and predicts, but its
+    file does not load (:mod:`risk.model_file` knows only those features)."""
+    names = tuple(names)
+    if not names or not all(isinstance(n, str) and n for n in names):
+        raise ValueError(f"feature_names must be non-empty strings, got {list(names)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"features repeat: {names}")
+    if interaction and names[: len(FEATURE_NAMES)] != FEATURE_NAMES:
+        raise ValueError(f"the interaction head needs the six features {FEATURE_NAMES} in order first, got {names}")
 
 
 # -- persistence helpers ----------------------------------------------------------------------

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .features import FEATURE_NAMES
+from .features import EXTRA_FEATURES, FEATURE_NAMES
 
 # 2: batched heads (w1..b3 of shape (K, ., .)); 3: + optional interaction head;
 # 4: + sha256 checksum (see _checksum), config stored as plain JSON-like data
@@ -131,20 +131,21 @@ def _check_blob(blob: Any, path: Path) -> dict[str, Any]:
     names = blob["feature_names"]
     if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
         raise ValueError(f"{bad}: feature_names must be a non-empty list of str, got {names!r}")
-    unknown = [n for n in names if n not in FEATURE_NAMES]
-    if unknown:
-        raise ValueError(f"{bad} has heads for unknown features {unknown}")
-    if len(set(names)) != len(names):
-        raise ValueError(f"{bad}: feature_names repeat a feature: {names}")
     hidden = blob["hidden"]
     if type(hidden) is not int or hidden < 1:  # type(): a bool is an int, and not a width
         raise ValueError(f"{bad}: hidden must be a positive int, got {hidden!r}")
     interaction = blob.get("interaction", False)
     if type(interaction) is not bool:
         raise ValueError(f"{bad}: interaction must be a bool, got {interaction!r}")
-    if interaction and tuple(names) != FEATURE_NAMES:
+    unknown = [n for n in names if n not in FEATURE_NAMES and n not in EXTRA_FEATURES]
+    if unknown:
+        raise ValueError(f"{bad} has heads for unknown features {unknown}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"{bad}: feature_names repeat a feature: {names}")
+    six = len(FEATURE_NAMES)
+    if interaction and (tuple(names[:six]) != FEATURE_NAMES or any(n not in EXTRA_FEATURES for n in names[six:])):
         raise ValueError(
-            f"{bad}: an interaction head needs the features {FEATURE_NAMES} in order, got {names}"
+            f"{bad}: an interaction head needs the features {FEATURE_NAMES} in order first, got {names}"
         )
     config = blob.get("config", {})
     if config is None and fmt < 4:  # an old model saved without a config

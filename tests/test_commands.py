@@ -4,7 +4,7 @@ exists and options that script accepts (checked against its ``--help``, without 
 import re
 import subprocess
 import sys
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -27,7 +27,7 @@ def quoted_commands() -> list[tuple[str, str, list[str]]]:
     return out
 
 
-@lru_cache(maxsize=None)
+@cache
 def help_text(target: str) -> str:
     args = [sys.executable, *target.split()] if target.startswith("-m ") else [sys.executable, str(ROOT / target)]
     r = subprocess.run([*args, "--help"], cwd=ROOT, capture_output=True, text=True, timeout=120)

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import risk
 from training import config as C
 from training.collect_trials import CollectConfig, collect
 from training.fit_risk import FitConfig, main, parse
@@ -161,13 +162,13 @@ def test_collect_resume_after_kill_loses_and_duplicates_nothing(tmp_path):
         collect(_tiny(out, eval_trials=5), resume=True, progress=False)
 
 
-@pytest.mark.parametrize("interaction", [False, True])
-def test_fit_end_to_end_small(tmp_path, interaction):
+@pytest.mark.parametrize("interaction, stop", [(False, False), (True, True)])
+def test_fit_end_to_end_small(tmp_path, interaction, stop):
     cfg = C.load(FitConfig, None, {
         "name": "t", "collect": {"out": str(tmp_path / "trials"), "train_paths": 5, "train_trials": 3,
                                  "eval_paths": 2, "eval_trials": 4, "max_states": 5, "shard_trials": 8,
                                  "workers": 2},
-        "model": {"max_epochs": 5, "patience": 3, "interaction": interaction},
+        "model": {"max_epochs": 5, "patience": 3, "interaction": interaction, "stop": stop},
     })
     d = main(cfg, out=tmp_path / "run", progress=False)
     m = json.loads((d / "metrics.json").read_text())
@@ -186,9 +187,31 @@ def test_fit_end_to_end_small(tmp_path, interaction):
     model = LearnedRisk.load(d / "model.pt")
     assert model.config["run"]["name"] == "t"
     assert model.interaction is interaction
+    assert (model.feature_names[-1] == "stop") is stop and len(model.feature_names) == 6 + stop
     txt = (d / "viewpoints.txt").read_text()
     assert "viewpoint:green" in txt and "path risk (Eq. 3)" in txt
     assert ("interaction" in txt) is interaction  # the report has a column per element
+    assert ("stop" in txt) is stop
+
+
+def test_stop_element_config_and_cause_sets():
+    cfg = C.load(FitConfig, None, {"model": {"stop": True}})
+    assert cfg.feature_names[-1] == "stop"
+    causes = cfg.element_causes()
+    assert set(causes) == set(cfg.causes) and all(els[-1] == "stop" for els in causes.values())
+    assert "stop" not in cfg.causes["oscillation"]  # the config itself is left as written
+    # a set that names stop itself is kept as written, and the others are not extended
+    own = C.load(FitConfig, None, {"model": {"stop": True}, "causes": {"collision_wall": ["distance", "stop"],
+                                                                       "oscillation": ["turn"]}})
+    assert own.element_causes() == {"collision_wall": ["distance", "stop"], "oscillation": ["turn"]}
+    assert C.load(FitConfig, None, {}).element_causes() == C.load(FitConfig, None, {}).causes
+    with pytest.raises(C.ConfigError, match="set model.stop"):
+        C.load(FitConfig, None, {"causes": {"collision_wall": ["stop"]}})
+    from training.fit_risk import input_rows
+
+    f, cells = np.arange(18.0).reshape(3, 6), np.array([[0, 0, 0], [0, 0, 1], [0, 1, 1]])
+    assert input_rows(tuple(risk.FEATURE_NAMES)) is None
+    np.testing.assert_array_equal(input_rows(cfg.feature_names)(f, cells), np.column_stack([f, [0, 0, 1]]))
 
 
 def test_results_table_and_readme_block(tmp_path):
@@ -459,7 +482,7 @@ def test_evaluate_without_a_fit_run_names_the_command(tmp_path):
     from training import evaluate
 
     cfg = C.load(evaluate.EvalConfig, None, {"trials": 1, "fit_run": str(tmp_path / "none"), "methods": ["shortest"]})
-    with pytest.raises(ValueError, match="fit_interaction.yaml"):
+    with pytest.raises(ValueError, match="run python training/fit_risk.py"):
         evaluate.main(cfg, out=tmp_path / "ev", progress=False)
 
 

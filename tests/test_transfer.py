@@ -142,16 +142,17 @@ def _fake_collection(folder: Path, collect_hash: str = "h0"):
     return cfg
 
 
-def _fitted_model_file(path: Path, collect, interaction: bool = False, collect_hash: str = "h0") -> Path:
+def _fitted_model_file(path: Path, collect, interaction: bool = False, collect_hash: str = "h0",
+                       stop: bool = False) -> Path:
     """A model file whose config is a fit_risk run of ``collect`` (tiny, few epochs)."""
     from risk.learned import LearnedRisk
     from training import config as C
     from training.fit_risk import FitConfig, ModelConfig
 
     run = FitConfig(collect=collect, model=ModelConfig(hidden=2, max_epochs=3, patience=2, val_fraction=0.5,
-                                                       interaction=interaction))
+                                                       interaction=interaction, stop=stop))
     torch.manual_seed(0)
-    LearnedRisk(hidden=2, interaction=interaction,
+    LearnedRisk(run.feature_names, hidden=2, interaction=interaction,
                 config={"scene_config_hash": collect_hash, "run": C.to_dict(run)}).save(path)
     return path
 
@@ -166,10 +167,10 @@ def _no_flying(mod, monkeypatch):
     monkeypatch.setattr(mod, "fly", fly)
 
 
-@pytest.mark.parametrize("interaction", [False, True])
-def test_transfer_free_width_refits_on_the_models_own_trials(tmp_path, monkeypatch, interaction):
+@pytest.mark.parametrize("interaction, stop", [(False, False), (True, True)])
+def test_transfer_free_width_refits_on_the_models_own_trials(tmp_path, monkeypatch, interaction, stop):
     collect = _fake_collection(tmp_path / "trials")
-    model = _fitted_model_file(tmp_path / "model.pt", collect, interaction)
+    model = _fitted_model_file(tmp_path / "model.pt", collect, interaction, stop=stop)
     mod = _transfer()
     _no_flying(mod, monkeypatch)
     fits = []
@@ -180,24 +181,25 @@ def test_transfer_free_width_refits_on_the_models_own_trials(tmp_path, monkeypat
                     "--out", str(out), "--free-width"])
     assert json.loads((out / "transfer.json").read_text()) == json.loads(json.dumps(res))
     fw = res["free_width"]
-    assert fw["feature_names"][-1] == "free_width" and len(fw["feature_names"]) == 7
-    assert fw["interaction"] is False and fw["trials_folder"] == str(tmp_path / "trials")
+    own = list(FEATURE_NAMES) + (["stop"] if stop else [])
+    assert fw["feature_names"] == own + ["free_width"]
+    assert fw["interaction"] is interaction and fw["trials_folder"] == str(tmp_path / "trials")
     assert fw["trials"] == {"train": 8, "val": 8, "eval": 4}  # fit_risk's split: 2 + 2 paths x 4, 1 held out
-    assert "free_width" in fw["causes"]["collision_wall"] and fw["causes"]["tether_contact"] == ["tether_contacts"]
+    assert "free_width" in fw["causes"]["collision_wall"] and "free_width" not in fw["causes"]["tether_contact"]
+    # the run's cause sets as fit_risk used them: with the stop element, stop joins every set
+    assert ("stop" in fw["causes"]["tether_contact"]) == stop
     for k in ("ece", "brier"):
         assert 0 <= fw["learned"][k] <= 1 and 0 <= fw["in_scene"]["free_width"][k] <= 1
     rows = res["per_path"]
     assert fw["inside_ci"] == sum(r["inside_ci_free_width"] for r in rows) <= fw["within_tolerance"]
     assert fw["within_tolerance"] == sum(r["within_tolerance_free_width"] for r in rows)
     assert all(0 <= r["predicted_free_width"] < 1 for r in rows)
-    # The same hyper-parameters and seed as the model's run, never a joint head over seven.
-    assert all(k["hidden"] == 2 and k["max_epochs"] == 3 and k["patience"] == 2 and k["seed"] == 0
-               and k["interaction"] is False for k in fits)
-    assert len(fits) == (2 if interaction else 1)
-    assert ("control_six" in fw) == interaction and ("note" in fw) == interaction
-    if interaction:
-        assert "interaction" in fw["note"] and fits[1]["feature_names"] == tuple(FEATURE_NAMES)
-        assert {"learned", "inside_ci", "within_tolerance", "fit"} <= set(fw["control_six"])
+    # One refit: the model's kind (its joint head too) with the free width as one more column,
+    # with the same hyper-parameters and seed as the model's run.
+    assert len(fits) == 1
+    k = fits[0]
+    assert k["hidden"] == 2 and k["max_epochs"] == 3 and k["patience"] == 2 and k["seed"] == 0
+    assert k["interaction"] is interaction and k["feature_names"] == tuple(own) + ("free_width",)
     # The six-feature entries are those of a run without the option.
     plain = mod.main(["--scene", str(WIDE), "--model", str(model), "--paths", "2", "--trials", "3",
                       "--out", str(tmp_path / "plain")])
@@ -207,7 +209,7 @@ def test_transfer_free_width_refits_on_the_models_own_trials(tmp_path, monkeypat
 
 
 def test_free_width_column_uses_each_scenes_own_grid(tmp_path):
-    """The refit's rows: the model's six columns, then the free width of the context given."""
+    """The refit's rows: the model's columns, then the free width of the context given."""
     import numpy as np
 
     import risk
@@ -218,10 +220,11 @@ def test_free_width_column_uses_each_scenes_own_grid(tmp_path):
     scene = envs.Scene(envs.load_config(WIDE))
     path = [scene.start_cell, tuple(np.add(scene.start_cell, (0, 0, -1)))]
     f = risk.path_features(ctx, path)
-    rows = mod.model_rows(tuple(risk.FEATURE_NAMES) + ("free_width",), ctx)(f, path)
-    assert rows.shape == (2, 7)
+    rows = mod.model_rows(tuple(risk.FEATURE_NAMES) + ("stop", "free_width"), ctx)(f, path)
+    assert rows.shape == (2, 8)
     np.testing.assert_array_equal(rows[:, :6], f)
-    np.testing.assert_array_equal(rows[:, 6], free_width_column(ctx, path))
+    np.testing.assert_array_equal(rows[:, 6], [0, 1])
+    np.testing.assert_array_equal(rows[:, 7], free_width_column(ctx, path))
     np.testing.assert_array_equal(mod.model_rows(("turn", "distance"), ctx)(f, path), f[:, [3, 0]])
 
 

@@ -207,7 +207,7 @@ def score_path(cfg: EvalConfig, scene, model, path, seeds, desc: str = "trials",
     recs = fly_paths(cfg.scene, [(path.tolist(), s) for s in seeds], cfg.workers, desc=desc, progress=progress,
                      backend=cfg.backend, address=cfg.address)
     outs = [{"success": r.success, "reason": r.failure_reason, "failed_state": r.failed_state} for r in recs]
-    table = model.risk(risk.path_features(scene.feature_context, path))
+    table = model.risk(model.rows(scene.feature_context, path))
     predicted = risk.path_risk(table)
     d = _summary(outs)
     return d | {
@@ -226,7 +226,7 @@ def _plan(method: str, scene, model, start, goal):
     ctx, conn = scene.feature_context, scene.cfg.grid.connectivity
     t = time.perf_counter()
     if method == "risk_aware_learned":
-        plan = RiskAwarePlanner(ctx.grid, model.elements(ctx), connectivity=conn, traverse="exact").plan(start, goal)
+        plan = RiskAwarePlanner(ctx.grid, model.elements(ctx, goal=goal), connectivity=conn, traverse="exact").plan(start, goal)
     elif method == "risk_aware_default":
         plan = RiskAwarePlanner(ctx.grid, risk.paper_elements(ctx), connectivity=conn, traverse="exact").plan(start, goal)
     elif method == "additive":
@@ -278,7 +278,7 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
     model_file = resolve(cfg.fit_run) / "model.pt"
     if not model_file.is_file():
         raise ValueError(f"fit_run {cfg.fit_run!r} has no model.pt: run python training/fit_risk.py "
-                         "--config configs/fit_interaction.yaml (the default fit_run), or set fit_run")
+                         "(it writes runs/default, the default fit_run), or set fit_run")
     model = LearnedRisk.load(model_file)
     start = scene.start_cell
     results: dict = {"tasks": {}, "config": C.to_dict(cfg)}

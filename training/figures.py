@@ -60,18 +60,22 @@ def curves(path: Path, model, batch) -> None:
     """Each learned r_k against its feature, with the hand-set default and the data range."""
     names = model.feature_names
     f = batch.features[batch.full_mask].numpy()
-    fig, axes = plt.subplots(2, 3, figsize=(12, 6.5))
+    cols = max(3, -(-len(names) // 2))
+    fig, axes = plt.subplots(2, cols, figsize=(4 * cols, 6.5))
+    for ax in axes.ravel()[len(names):]:
+        ax.set_visible(False)
     for k, (ax, name) in enumerate(zip(axes.ravel(), names)):
         lo, hi = np.percentile(f[:, k], [0.5, 99.5]) if len(f) else (0, 1)
         if hi <= lo:
             hi = lo + 1
         x = np.linspace(lo, hi, 200)
         ax.plot(x, model.curve(name)(x), label="learned")
-        ax.plot(x, risk.DEFAULT_CURVES[name](x), "--", label="hand-set default")
+        if name in risk.DEFAULT_CURVES:  # the extra features (stop) have no hand-set curve
+            ax.plot(x, risk.DEFAULT_CURVES[name](x), "--", label="hand-set default")
         ax2 = ax.twinx()
         ax2.hist(f[:, k], bins=30, color="grey", alpha=0.25)
         ax2.set_yticks([])
-        ax.set_xlabel(f"{name} [{risk.FEATURE_UNITS[name]}]")
+        ax.set_xlabel(f"{name} [{risk.FEATURE_UNITS.get(name, '1')}]")
         ax.set_ylabel("r_k")
         ax.set_zorder(ax2.get_zorder() + 1)
         ax.patch.set_visible(False)
@@ -91,7 +95,8 @@ def viewpoints(out_dir: Path, model, trials, plans: dict) -> None:
     fig, axes = plt.subplots(len(vp), 1, figsize=(8, 3.2 * len(vp)), squeeze=False)
     for ax, (pid, p) in zip(axes[:, 0], vp):
         sel = np.flatnonzero(trials.path_id == pid)
-        feats = trials.trial_features(int(sel[0]))
+        t = int(sel[0])
+        feats = risk.feature_rows(None, trials.trial_cells(t), model.feature_names, trials.trial_features(t))
         rep = risk.RiskReport.from_table(model.risk(feats), model.element_names)
         fails = trials.fail[sel]
         n = len(sel)

@@ -23,6 +23,7 @@ import torch
 import yaml
 
 import risk
+from risk.features import STOP
 from risk.learned import TrialBatch, fit_learned_risk
 from training import atomic
 from training import config as C
@@ -32,7 +33,8 @@ from training.log import LOGGER, add_quiet, quiet_requested, setup
 from training.metrics import brier, ece, per_path
 from training.shards import Trials, load_trials
 
-__all__ = ["ModelConfig", "FitConfig", "main", "DEFAULT_CAUSES", "load_plans", "split_trials", "trial_batch"]
+__all__ = ["ModelConfig", "FitConfig", "main", "DEFAULT_CAUSES", "load_plans", "split_trials", "trial_batch",
+           "input_rows"]
 
 # Which elements a failure reason points to (the cause-specific likelihood term). A reason
 # not listed here (e.g. "stuck") is treated as "any element" (the paper's generic term).
@@ -70,7 +72,14 @@ class ModelConfig:
     (``risk.learned``), in every failure's cause set. Off (this default): the paper's
     product of six one-feature elements. ``configs/fit_risk.yaml`` (the main job) turns it
     on, chosen by validation likelihood; ``configs/fit_interaction.yaml`` does too, with
-    five times the training paths: the model ``evaluate.py`` plans with (README, Results)."""
+    five times the training paths."""
+    stop: bool = False
+    """Add the stop element (``risk.features.STOP``: 1 at a path's last state, where the UAV
+    brakes to rest and hovers until settled; the paper's features cannot tell that state
+    from a pass through the same cell). With ``interaction`` the joint head sees the flag
+    too. Unless ``causes`` names it, it joins every reason's cause set: the hover can end in
+    any failure. Off (this default): the paper's six; ``configs/fit_risk.yaml`` turns it on
+    (docs/learned-risk.md says why)."""
 
     def validate(self) -> None:
         if not 0 < self.val_fraction < 1:
@@ -100,10 +109,33 @@ class FitConfig:
     def validate(self) -> None:
         if not isinstance(self.causes, dict):
             raise C.ConfigError("causes must map failure reasons to lists of element names")
+        known = self.feature_names
         for reason, els in self.causes.items():
-            bad = [e for e in els if e not in risk.FEATURE_NAMES]
+            bad = [e for e in els if e not in known]
             if bad or not els:
-                raise C.ConfigError(f"causes.{reason}: unknown or empty elements {bad}; known: {risk.FEATURE_NAMES}")
+                raise C.ConfigError(f"causes.{reason}: unknown or empty elements {bad}; known: {known}"
+                                    + (" (stop: set model.stop)" if "stop" in bad else ""))
+
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        """The model's features: the paper's six, then ``stop`` with ``model.stop``."""
+        return tuple(risk.FEATURE_NAMES) + ((STOP,) if self.model.stop else ())
+
+    def element_causes(self) -> dict[str, list[str]]:
+        """``causes`` as the fit uses them: with ``model.stop`` and no set naming ``stop``,
+        ``stop`` joins every set (see :attr:`ModelConfig.stop`)."""
+        out = {r: list(els) for r, els in self.causes.items()}
+        if self.model.stop and not any(STOP in els for els in out.values()):
+            out = {r: [*els, STOP] for r, els in out.items()}
+        return out
+
+
+def input_rows(names: tuple[str, ...]):
+    """``(features, cells) -> rows``: a trial's (n, 6) paper features and (n, ndim) cells to
+    the model's rows of columns ``names`` (the six and ``stop``; :func:`risk.feature_rows`)."""
+    if tuple(names) == tuple(risk.FEATURE_NAMES):
+        return None
+    return lambda f, cells: risk.feature_rows(None, cells, names, f)
 
 
 def trial_batch(trials: Trials, causes: dict, names: tuple[str, ...] = tuple(risk.FEATURE_NAMES),
@@ -169,24 +201,27 @@ def main(cfg: FitConfig, out: str | Path | None = None, progress: bool = True) -
     train_ids = np.unique(trials.path_id[is_train | is_val])
     n_val = len(np.unique(trials.path_id[is_val]))
 
-    train_b, val_b, eval_b = (trial_batch(trials.select(m), cfg.causes) for m in (is_train, is_val, is_eval))
+    names = cfg.feature_names
+    train_b, val_b, eval_b = (trial_batch(trials.select(m), cfg.element_causes(), names, input_rows(names))
+                              for m in (is_train, is_val, is_eval))
     torch.set_num_threads(max(1, os.cpu_count() or 1))
     t1 = time.perf_counter()
     model_cfg = {
         "scene_config_hash": metas[0].get("collect_hash"),
         "code_version": metas[0].get("code_version"),
-        "feature_names": list(risk.FEATURE_NAMES),
+        "feature_names": list(names),
         "run": C.to_dict(cfg),
     }
     fit = fit_learned_risk(
-        train_b, val_b, hidden=cfg.model.hidden, lr=cfg.model.lr, max_epochs=cfg.model.max_epochs,
-        patience=cfg.model.patience, batch_size=cfg.model.batch_size, seed=cfg.seed, config=model_cfg,
-        interaction=cfg.model.interaction,
+        train_b, val_b, feature_names=names, hidden=cfg.model.hidden, lr=cfg.model.lr,
+        max_epochs=cfg.model.max_epochs, patience=cfg.model.patience, batch_size=cfg.model.batch_size,
+        seed=cfg.seed, config=model_cfg, interaction=cfg.model.interaction,
     )
     t_fit = time.perf_counter() - t1
     additive = fit_learned_risk(
-        train_b, val_b, hidden=cfg.model.hidden, lr=cfg.model.lr, max_epochs=cfg.model.max_epochs,
-        patience=cfg.model.patience, batch_size=cfg.model.batch_size, seed=cfg.seed, objective="additive",
+        train_b, val_b, feature_names=names, hidden=cfg.model.hidden, lr=cfg.model.lr,
+        max_epochs=cfg.model.max_epochs, patience=cfg.model.patience, batch_size=cfg.model.batch_size,
+        seed=cfg.seed, objective="additive",
     )
     fit.model.save(out_dir / "model.pt")
 
