@@ -175,7 +175,8 @@ def contact_hazards(ctx: risk.FeatureContext, trials: Trials, planned_results: d
         f = trials.trial_features(t)
         reached = int(trials.fail[t]) + 1 if trials.fail[t] >= 0 else len(f)
         gentle, span = _gentle(f, res), contact_span(f, res)
-        sr = risk.state_risk(model.risk(f)) if model is not None else np.full(len(f), np.nan)
+        sr = (risk.state_risk(model.risk(model.rows(None, trials.trial_cells(t), f))) if model is not None
+              else np.full(len(f), np.nan))
         for i in range(1, reached):
             if f[i, kc] >= 1:
                 g = ("gentle_span_le2" if span[i] <= 2 else "gentle_span_gt2") if gentle[i] else "other"

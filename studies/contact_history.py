@@ -125,7 +125,7 @@ def main(task: str = "green", n: int = 200, workers: int = 2, seed: int = 55,
         runs = flown[j * n : (j + 1) * n]
         f = p["features"]
         at = contact_cells(p["cells"], f)
-        state_risk = risk.state_risk(model.risk(f)) if model is not None else None
+        state_risk = risk.state_risk(model.risk(model.rows(ctx, p["cells"], f))) if model is not None else None
         per_cell = hazards(at, shared & set(at), runs, state_risk)
         reached, failed = (sum(c[k] for c in per_cell.values()) for k in ("reached", "failed"))
         first = min(at.values())

@@ -100,7 +100,7 @@ def exposure(ctx: risk.FeatureContext, paths: list[np.ndarray], flown: list, mod
     dt, ct, ls, fail, r = [], [], [], [], []
     for p, moves in zip(paths, flown):
         f = risk.path_features(ctx, p)
-        rc = model.risk(f)[:, model.feature_names.index("tether_contacts")] if model is not None else None
+        rc = model.risk(model.rows(ctx, p, f))[:, model.feature_names.index("tether_contacts")] if model is not None else None
         for i, (_, t, c, links, reason) in enumerate(moves, start=1):
             if f[i, K_CONTACTS] < 1:
                 continue
