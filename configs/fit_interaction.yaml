@@ -1,7 +1,7 @@
-# python training/fit_risk.py --config configs/fit_interaction.yaml   (~25 min on 2 cores)
+# python training/fit_risk.py --config configs/fit_interaction.yaml   (20.4 min on 2 cores)
 # The default run's model (the six elements, the interaction element and the stop element;
-# configs/fit_risk.yaml) fitted on five times its training paths. The plan draws its paths in order, so the first 160 training paths and
-# their trials are those of configs/fit_risk.yaml.
+# configs/fit_risk.yaml) fitted on five times its training paths. The plan draws its paths
+# in order, so the first 160 training paths and their trials are those of configs/fit_risk.yaml.
 name: interaction
 seed: 0
 collect:
