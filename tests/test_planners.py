@@ -495,6 +495,57 @@ def test_compiled_exact_mode_with_a_joint_element_matches_label_search(seed):
     assert fast.risk <= risk.path_risk(risk.risk_table(other, els)) + 1e-12
 
 
+# -- the stop element and a joint element that reads the stop flag ---------------------------
+def _stop_interaction(x):
+    """Like _interaction, plus a stop at the goal that is risky near a wall (7th column)."""
+    return _interaction(x[:, :6]) + 0.2 * x[:, 6] * (x[:, 0] < 1.5)
+
+
+def _stop_elements(grid, anchor, goal):
+    ctx = risk.FeatureContext(grid, anchor=anchor)
+    stop = risk.StopElement(ctx, goal, lambda f: 0.002 + 0.1 * np.asarray(f))
+    return (risk.paper_elements(ctx, names=("distance", "turn"))
+            + [stop, risk.JointFeatureElement(ctx, _stop_interaction, goal=goal)])
+
+
+@SETTINGS
+@given(tiny_instances())
+def test_exact_mode_with_the_stop_element_is_minimal(inst):
+    grid, start, goal, conn = inst
+    els = _stop_elements(grid, (0.0, 0.0) if grid.is_viable((0, 0)) else start, goal)
+    best = brute_min(grid, els, start, goal, conn)
+    if best is None:
+        return
+    exact = ExactTetherPlanner(grid, els, conn).plan(start, goal)
+    check_plan(exact, grid, els, start, goal)
+    assert exact.risk <= best + 1e-12
+    if is_simple(exact.path):
+        assert exact.risk == pytest.approx(best, abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_compiled_exact_mode_with_the_stop_flag_matches_label_search(seed):
+    """The compiled search puts the stop flag into the joint rows at the goal; the label
+    search steps JointFeatureElement.value. Same optimum, cost == risk."""
+    from planners._labels import label_search
+
+    rng = np.random.default_rng(seed)
+    n = 9
+    occ = rng.random((n, n)) < 0.25
+    occ[0, 0] = occ[n - 1, n - 1] = False
+    grid, goal = risk.OccupancyGrid(occ), (n - 1, n - 1)
+    els = _stop_elements(grid, (0, 0), goal)
+    planner = ExactTetherPlanner(grid, els)
+    fast = planner.plan((0, 0), goal)
+    check_plan(fast, grid, els, (0, 0), goal)
+    slow = label_search(planner.problem, (0, 0), goal, mode="exact")
+    check_plan(slow, grid, els, (0, 0), goal)
+    assert fast.risk == pytest.approx(slow.risk, abs=1e-12)
+    # the flag is read: a joint element without it scores the same path lower
+    flagless = els[:3] + [risk.JointFeatureElement(els[0].ctx, lambda x: _stop_interaction(np.column_stack([x, 0 * x[:, 0]])))]
+    assert risk.path_risk(risk.risk_table(fast.path, flagless)) < fast.risk
+
+
 def test_joint_element_bad_value_names_element_and_state(small):
     grid, _ = small
     ctx = risk.FeatureContext(grid, anchor=(0, 0))
