@@ -456,11 +456,11 @@ def _joint_elements(grid, anchor):
     return risk.paper_elements(ctx, names=("distance", "turn")) + [risk.JointFeatureElement(ctx, _interaction)]
 
 
-@SETTINGS
-@given(tiny_instances())
-def test_exact_mode_with_a_joint_element_is_minimal(inst):
+def _check_exact_is_minimal(inst, make_elements):
+    """The exact planner on ``inst`` with ``make_elements(grid, anchor, goal)``: its plan's
+    invariants hold and its risk is the brute-force minimum over simple paths."""
     grid, start, goal, conn = inst
-    els = _joint_elements(grid, (0.0, 0.0) if grid.is_viable((0, 0)) else start)
+    els = make_elements(grid, (0.0, 0.0) if grid.is_viable((0, 0)) else start, goal)
     best = brute_min(grid, els, start, goal, conn)
     if best is None:
         return
@@ -469,6 +469,12 @@ def test_exact_mode_with_a_joint_element_is_minimal(inst):
     assert exact.risk <= best + 1e-12
     if is_simple(exact.path):
         assert exact.risk == pytest.approx(best, abs=1e-12)
+
+
+@SETTINGS
+@given(tiny_instances())
+def test_exact_mode_with_a_joint_element_is_minimal(inst):
+    _check_exact_is_minimal(inst, lambda grid, anchor, goal: _joint_elements(grid, anchor))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -511,16 +517,7 @@ def _stop_elements(grid, anchor, goal):
 @SETTINGS
 @given(tiny_instances())
 def test_exact_mode_with_the_stop_element_is_minimal(inst):
-    grid, start, goal, conn = inst
-    els = _stop_elements(grid, (0.0, 0.0) if grid.is_viable((0, 0)) else start, goal)
-    best = brute_min(grid, els, start, goal, conn)
-    if best is None:
-        return
-    exact = ExactTetherPlanner(grid, els, conn).plan(start, goal)
-    check_plan(exact, grid, els, start, goal)
-    assert exact.risk <= best + 1e-12
-    if is_simple(exact.path):
-        assert exact.risk == pytest.approx(best, abs=1e-12)
+    _check_exact_is_minimal(inst, _stop_elements)
 
 
 @pytest.mark.parametrize("seed", [0, 1])
