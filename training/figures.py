@@ -96,7 +96,7 @@ def viewpoints(out_dir: Path, model, trials, plans: dict) -> None:
     for ax, (pid, p) in zip(axes[:, 0], vp):
         sel = np.flatnonzero(trials.path_id == pid)
         t = int(sel[0])
-        feats = risk.feature_rows(None, trials.trial_cells(t), model.feature_names, trials.trial_features(t))
+        feats = model.rows(None, trials.trial_cells(t), trials.trial_features(t))
         rep = risk.RiskReport.from_table(model.risk(feats), model.element_names)
         fails = trials.fail[sel]
         n = len(sel)
