@@ -28,7 +28,6 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pybullet
-import yaml
 
 import envs  # noqa: F401  (registers TetheredStair-v0)
 import envs.sim
@@ -57,10 +56,10 @@ def collect_jobs(n: int, config: Path = ROOT / "configs" / "fit_risk.yaml") -> t
     """The scene file and the first ``n`` (cells, seed) jobs of the collection ``config``
     plans, in the order the collector flies them."""
     from training.collect_trials import CollectConfig, plan_paths, resolve
-    from training.config import to_dict
+    from training.config import read_yaml, to_dict
     from training.shards import ShardPlan
 
-    raw = yaml.safe_load(config.read_text())
+    raw = read_yaml(config)  # the project's strict loader (risk.yamlio)
     cfg = CollectConfig(**raw.get("collect", {}))
     paths = plan_paths(cfg)
     plan = ShardPlan.from_plan({"config": to_dict(cfg), "paths": paths})

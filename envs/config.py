@@ -22,6 +22,9 @@ from typing import Any
 
 import yaml
 
+from risk import yamlio
+from risk.yamlio import short_repr
+
 __all__ = [
     "ConfigError",
     "coerce",
@@ -555,24 +558,24 @@ def coerce(tp: Any, value: Any, key: str, build=None) -> Any:
         return build(tp, value, key)
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{key} must be true or false, got {value!r}")
+            raise ConfigError(f"{key} must be true or false, got {short_repr(value)}")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
-            raise ConfigError(f"{key} must be an integer, got {value!r}")
+            raise ConfigError(f"{key} must be an integer, got {short_repr(value)}")
         return int(value)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{key} must be a finite number, got {value!r}")
+            raise ConfigError(f"{key} must be a finite number, got {short_repr(value)}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{key} must be a string, got {value!r}")
+            raise ConfigError(f"{key} must be a string, got {short_repr(value)}")
         return value
     if origin in (tuple, list):
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{key} must be a list, got {value!r}")
+            raise ConfigError(f"{key} must be a list, got {short_repr(value)}")
         if origin is list or (len(args) == 2 and args[1] is Ellipsis):
             inner = args[0] if args else Any
             items = [coerce(inner, v, f"{key}[{i}]", build) for i, v in enumerate(value)]
@@ -582,7 +585,7 @@ def coerce(tp: Any, value: Any, key: str, build=None) -> Any:
         return tuple(coerce(a, v, f"{key}[{i}]", build) for i, (a, v) in enumerate(zip(args, value)))
     if origin is dict or tp is dict:
         if not isinstance(value, dict):
-            raise ConfigError(f"{key} must be a mapping, got {value!r}")
+            raise ConfigError(f"{key} must be a mapping, got {short_repr(value)}")
         vt = typing.get_args(tp)[1] if typing.get_args(tp) else Any
         return {str(k): coerce(vt, v, f"{key}.{k}", build) for k, v in value.items()}
     if origin in (typing.Union, types.UnionType):
@@ -595,7 +598,7 @@ def coerce(tp: Any, value: Any, key: str, build=None) -> Any:
                 return coerce(arm, value, key, build)
             except ConfigError as e:
                 last = e
-        raise last or ConfigError(f"{key}: bad value {value!r}")
+        raise last or ConfigError(f"{key}: bad value {short_repr(value)}")
     return value
 
 
@@ -615,7 +618,7 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ConfigError(f"{prefix or 'config'} must be a mapping, got {data!r}")
+        raise ConfigError(f"{prefix or 'config'} must be a mapping, got {short_repr(data)}")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     for k in data:
@@ -623,7 +626,7 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
             where = f"{prefix}.{k}" if prefix else k
             if where in REMOVED_KEYS:
                 raise ConfigError(f"config key {where!r} was removed with {REMOVED_KEYS[where]}; delete it")
-            raise ConfigError(f"unknown config key {where!r}; known keys: {sorted(names)}")
+            raise ConfigError(f"unknown config key {short_repr(where)}; known keys: {sorted(names)}")
     kwargs = {}
     for f in dataclasses.fields(cls):
         if f.name in data:
@@ -633,7 +636,7 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
 
 def _check(cond: bool, key: str, msg: str, value: Any) -> None:
     if not cond:
-        raise ConfigError(f"{key} {msg}, got {value!r}")
+        raise ConfigError(f"{key} {msg}, got {short_repr(value)}")
 
 
 def validate(cfg: StairConfig) -> StairConfig:
@@ -724,37 +727,21 @@ def from_dict(data: dict[str, Any]) -> StairConfig:
 
 def yaml_problem(e: yaml.YAMLError) -> str:
     """One line on what is wrong in a YAML text, with line and column when yaml knows them."""
-    if isinstance(e, yaml.reader.ReaderError):  # a character YAML does not allow (binary data)
-        return f"{e.reason} at character {e.position}"
-    mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
-    what = getattr(e, "problem", None) or getattr(e, "context", None)
-    if what is None:
-        what = str(e).splitlines()[0] if str(e) else type(e).__name__
-    return f"line {mark.line + 1}, column {mark.column + 1}: {what}" if mark is not None else what
+    return yamlio.problem(e)
 
 
 def read_yaml(path: str | Path, what: str = "config file") -> dict[str, Any]:
-    """The top-level mapping of the YAML file ``path`` (``{}`` for an empty file).
+    """The top-level mapping of the YAML file ``path`` (``{}`` for an empty file), read with
+    the project's strict loader (:mod:`risk.yamlio`: no anchors or aliases, no duplicate keys).
 
     Raises
     ------
     ConfigError
         The file is missing, unreadable, not UTF-8 text, not valid YAML (the message gives
-        the line and column) or not a mapping at the top level; the message names the file.
+        the line and column), uses an anchor or alias, repeats a key (naming it and both
+        lines) or is not a mapping at the top level; one line naming the file.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{what} {path} does not exist" if not path.exists() else f"{what} {path} is not a file")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{what} {path} is not UTF-8 text (byte {exc.start})") from None
-    except OSError as exc:
-        raise ConfigError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{what} {path} is not valid YAML: {yaml_problem(exc)}") from None
+    data = yamlio.read(path, what, error=ConfigError)
     if data is None:
         return {}
     if not isinstance(data, dict):

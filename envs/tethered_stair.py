@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -78,13 +79,19 @@ class TetheredStairEnv(gym.Env):
     ## Starting State
 
     Hovering at ``options["start"]`` (default: ``scene.start`` of the config) after the
-    tether is laid straight from the anchor; the hover itself can fail (state 0).
+    tether is laid straight from the anchor; the hover itself can fail (state 0). The
+    episode's goal is ``options["goal"]`` (default: ``scene.goal``). ``options`` is None
+    or a dict with only these keys; each cell is ``grid.ndim`` integer indices (ints,
+    numpy integers or integral floats; bools are refused) of a free cell in the grid.
+    A start equal to the goal is refused (ValueError at ``reset``): ``reset`` cannot
+    return ``terminated``, and an episode over before its first action is a setup mistake.
 
     ## Episode End
 
     ``terminated``: goal reached, or a failure (``collision_wall``,
     ``collision_railing``, ``oscillation``, ``tether_contact``, ``stuck``).
     ``truncated``: only the registered time limit (``max_episode_steps``).
+    The goal is only reached by a step (the start is never the goal, see Starting State).
 
     ## Arguments
 
@@ -159,12 +166,7 @@ class TetheredStairEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         self._check_open("reset")
         super().reset(seed=seed)
-        options = options or {}
-        unknown = set(options) - {"start", "goal"}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; use 'start' and/or 'goal'")
-        start = self.grid.check_cell(options.get("start", self.scene.start_cell), "start")
-        goal = self.grid.check_cell(options.get("goal", self.scene.goal_cell), "goal")
+        start, goal = self._check_options(options)
         self._cell, self._goal = start, goal
         self._prev_move = np.zeros(3)
         self._tracker = risk.FeatureTracker(self.scene.feature_context, start)
@@ -221,6 +223,45 @@ class TetheredStairEnv(gym.Env):
         self._closed = True
 
     # -- helpers -----------------------------------------------------------------------------
+    def _check_options(self, options) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """(start, goal) cells of ``reset(options=...)``, or ValueError naming the option."""
+        if options is None:
+            options = {}
+        if not isinstance(options, Mapping):
+            raise ValueError(f"options must be None or a dict with the optional keys 'start' and 'goal' (cells), "
+                             f"got {type(options).__name__} {options!r}")
+        unknown = set(options) - {"start", "goal"}
+        if unknown:
+            raise ValueError(f"options has unknown keys {sorted(unknown, key=repr)}; "
+                             f"allowed: 'start' and/or 'goal' (cells)")
+        start = self._option_cell(options, "start", self.scene.start_cell)
+        goal = self._option_cell(options, "goal", self.scene.goal_cell)
+        if start == goal:
+            # reset() cannot return terminated=True, and an episode over before its first
+            # action is a setup mistake (e.g. a goal drawn at the start): refuse it.
+            src = [f"options[{k!r}]" if k in options else f"the config's scene.{k}" for k in ("start", "goal")]
+            raise ValueError(f"start {start} ({src[0]}) equals the goal {goal} ({src[1]}): an episode cannot start "
+                             f"at its goal; pass an options['start'] or options['goal'] that differs")
+        return start, goal
+
+    def _option_cell(self, options: Mapping, key: str, default: tuple[int, ...]) -> tuple[int, ...]:
+        """``options[key]`` as a free cell (``default`` when absent), or ValueError naming it."""
+        if key not in options:
+            return self.grid.check_cell(default, key)
+        value, what = options[key], f"options[{key!r}]"
+        allowed = (f"a free cell: {self.grid.ndim} integer indices (int, numpy integer or integral float; "
+                   f"not bool) inside the grid of shape {self.grid.shape}, e.g. {default}")
+        if _has_bool(value):  # bool is an int: True would silently mean index 1
+            raise ValueError(f"{what} must be {allowed}; got booleans {value!r}")
+        try:
+            return self.grid.check_cell(value, what)
+        except (TypeError, OverflowError):  # strings, None or huge ints inside a sequence
+            raise ValueError(f"{what} must be {allowed}; got {value!r}") from None
+        except ValueError as e:
+            if str(e).startswith(what):  # check_cell's own message names the option
+                raise
+            raise ValueError(f"{what} must be {allowed}; got {value!r}") from None
+
     def _check_action(self, action) -> int:
         arr = np.asarray(action)
         if arr.size != 1:
@@ -254,3 +295,14 @@ class TetheredStairEnv(gym.Env):
             "features": self._features.copy(),
             "cost": 1.0 if self._reason is not None else 0.0,
         }
+
+
+def _has_bool(value) -> bool:
+    """Whether ``value`` is a bool / ``numpy.bool_`` or a sequence or array holding one."""
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    if isinstance(value, np.ndarray):
+        return value.dtype == np.bool_ or (value.dtype == object and any(_has_bool(v) for v in value.ravel()))
+    if isinstance(value, (list, tuple)):
+        return any(_has_bool(v) for v in value)
+    return False

@@ -11,7 +11,7 @@ import numpy as np
 from ._core import TIMED_OUT, backtrack, directional_dijkstra
 from ._labels import label_search
 from ._problem import Deadline, Problem, check_time_limit
-from .errors import NoPathError
+from .errors import NoPathError, PlanningTimeout
 from .plan import Plan
 
 __all__ = ["RiskAwarePlanner", "MAX_LOOKBACK_STATES"]
@@ -28,6 +28,10 @@ _MAX_DENSE_COMPONENTS = 40_000_000
 #: (1.6e8 cells 26-connected, 4.7e8 8-connected) and e.g. n = 4 on 8-connected grids up
 #: to 2400 x 2400, n = 6 up to 265 x 265.
 MAX_LOOKBACK_STATES = 2**32
+
+#: How a :class:`planners.PlanningTimeout` of ``traverse="exact"`` names this planner (its
+#: search is :func:`planners.exact_tether.exact_search`, shared with ExactTetherPlanner).
+EXACT_NAME = "RiskAwarePlanner(traverse='exact')"
 
 TRAVERSE_NOTE = (
     "traverse elements are evaluated on the incremental history of each directional "
@@ -69,10 +73,11 @@ class RiskAwarePlanner:
         look-back; :class:`planners.LabelLimitError` beyond it).
     time_limit : float, optional
         Wall-clock limit [s] of each :meth:`plan` call (None, the default: no limit);
-        beyond it :class:`planners.PlanningTimeout`. Checked every expansion in the Python
-        searches and every few thousand expansions in the compiled ones; the linear set-up
-        passes (cost tables, the A* bound) and the final evaluation of a found path are
-        not interrupted.
+        beyond it :class:`planners.PlanningTimeout`, naming ``RiskAwarePlanner(lookback=n)``
+        (``RiskAwarePlanner(traverse='exact')`` in exact mode). Checked every expansion in
+        the Python searches and every few thousand expansions in the compiled ones; the
+        linear set-up passes (cost tables, the A* bound) and the final evaluation of a
+        found path are not interrupted.
 
     Raises
     ------
@@ -143,7 +148,11 @@ class RiskAwarePlanner:
         if self.traverse == "exact" and prob.traverse:
             from .exact_tether import exact_search
 
-            return exact_search(prob, start, goal, max_labels=self.max_labels, deadline=deadline)
+            try:
+                return exact_search(prob, start, goal, max_labels=self.max_labels, deadline=deadline)
+            except PlanningTimeout as e:  # name the planner the user built, not the delegate
+                relabelled = PlanningTimeout(EXACT_NAME, e.time_limit, e.elapsed, e.expansions)
+                raise relabelled.with_traceback(e.__traceback__) from None
         n = self.lookback if self.traverse == "lookback" else max(self.lookback, 2)
         exact = not prob.traverse and (n >= 2 or not prob.action)
         note = "" if exact else (

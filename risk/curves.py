@@ -11,7 +11,8 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
-import yaml
+
+from .yamlio import read, short_repr
 
 __all__ = ["LogisticCurve", "DEFAULT_CURVES", "load_curves"]
 
@@ -44,7 +45,7 @@ class LogisticCurve:
         for f in fields(self):
             v = getattr(self, f.name)
             if not isinstance(v, (int, float)) or not np.isfinite(v):
-                raise ValueError(f"curve parameter {f.name!r} must be a finite number, got {v!r}")
+                raise ValueError(f"curve parameter {f.name!r} must be a finite number, got {short_repr(v)}")
         if not (0.0 <= self.r_min < self.r_max < 1.0):
             raise ValueError(
                 f"curve needs 0 <= r_min < r_max < 1, got r_min={self.r_min}, r_max={self.r_max}"
@@ -77,26 +78,26 @@ def load_curves(path: str | Path | None = None) -> dict[str, LogisticCurve]:
     Raises
     ------
     ValueError
-        On an unknown element name or a bad parameter (the message names the key).
+        On an unknown element name or a bad parameter (the message names the key), or a file
+        that is missing or not valid YAML (:func:`risk.yamlio.read`: one line with the line and
+        column; anchors, aliases and duplicate keys are refused).
     """
     curves = dict(DEFAULT_CURVES)
     if path is None:
         return curves
     p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"risk curve file {p} does not exist")
-    data = yaml.safe_load(p.read_text()) or {}
+    data = read(p, "risk curve file") or {}  # strict YAML: no aliases, no duplicate keys
     if not isinstance(data, dict):
         raise ValueError(f"{p}: expected a mapping of element name -> curve parameters")
     for name, params in data.items():
         if name not in curves:
-            raise ValueError(f"{p}: unknown risk element {name!r}; known: {sorted(curves)}")
+            raise ValueError(f"{p}: unknown risk element {short_repr(name)}; known: {sorted(curves)}")
         if not isinstance(params, dict):
             raise ValueError(f"{p}: {name}: expected a mapping of curve parameters")
         base = asdict(curves[name])
         unknown = set(params) - set(base)
         if unknown:
-            raise ValueError(f"{p}: {name}: unknown curve parameter(s) {sorted(unknown)}")
+            raise ValueError(f"{p}: {name}: unknown curve parameter(s) {short_repr(sorted(unknown, key=str))}")
         base.update(params)
         try:
             curves[name] = LogisticCurve(**base)

@@ -32,6 +32,7 @@ from __future__ import annotations
 import io
 import os
 import uuid
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -45,13 +46,14 @@ from torch.nn import functional as F
 from .elements import JointFeatureElement, StopElement, paper_elements
 from .features import FEATURE_NAMES, FREE_WIDTH, STOP, FeatureContext, feature_rows
 from .model_file import (
+    MAX_HIDDEN,
     MODEL_FORMAT,
-    _check_blob,
-    _check_shapes,
+    UNCHECKED_FORMATS,
     _check_tensors,
     _checksum,
-    _load_error,
+    _own_storage,
     _plain,
+    read_model_file,
 )
 
 __all__ = ["TrialBatch", "LearnedRisk", "trial_log_likelihood", "FitResult", "fit_learned_risk"]
@@ -350,9 +352,9 @@ class LearnedRisk(nn.Module):
     def save(self, path: str | Path) -> None:
         """Write weights, normalisation and config atomically (format :data:`MODEL_FORMAT`).
 
-        The file holds only tensors and plain data, so :meth:`load` reads it with
-        ``torch.load(weights_only=True)``, plus a sha256 checksum over the tensors and the
-        model's identity (see :meth:`load`). :attr:`config` is stored as plain JSON-like data:
+        The file holds only tensors (each in a storage of its own) and plain data, so
+        :meth:`load` reads it with ``torch.load(weights_only=True)``, plus a sha256 checksum
+        over the tensors and the model's identity (see :meth:`load`). :attr:`config` is stored as plain JSON-like data:
         tuples become lists, mapping keys strings, numpy scalars and arrays Python numbers and
         lists, dataclasses dicts, anything else its ``str`` (as ``training.config.to_dict``
         does); the model's own :attr:`config` is left as it is.
@@ -365,15 +367,20 @@ class LearnedRisk(nn.Module):
         ------
         ValueError
             ``path`` is a directory, its folder does not exist, the file cannot be written
-            (the message names the path), or a tensor holds NaN or inf (such a model would
-            not load).
+            (the message names the path), a tensor holds NaN or inf, or ``hidden`` exceeds
+            :data:`risk.model_file.MAX_HIDDEN` (such a model would not load).
         """
         path = Path(path)
         if path.is_dir():
             raise ValueError(f"cannot save the model to {path}: it is a directory")
         if not path.parent.is_dir():
             raise ValueError(f"cannot save the model to {path}: folder {path.parent} does not exist")
-        state = {k: v.detach().to("cpu").contiguous() for k, v in self.state_dict().items()}
+        if self.hidden > MAX_HIDDEN:
+            raise ValueError(f"cannot save the model to {path}: hidden={self.hidden} is wider than a model file "
+                             f"may be ({MAX_HIDDEN})")
+        # A tensor that is a view into a bigger storage is copied: torch.save would write the
+        # whole storage, bytes that neither the checksum nor the model would use.
+        state = {k: _own_storage(v.detach().to("cpu").contiguous()) for k, v in self.state_dict().items()}
         _check_tensors(state, f"cannot save the model to {path}")
         blob: dict[str, Any] = {
             "format": MODEL_FORMAT,
@@ -403,67 +410,59 @@ class LearnedRisk(nn.Module):
             tmp.unlink(missing_ok=True)  # gone after a successful rename, removed otherwise
 
     @classmethod
-    def load(cls, path: str | Path, expect: Mapping | None = None) -> LearnedRisk:
+    def load(cls, path: str | Path, expect: Mapping | None = None, *, allow_unchecked: bool = False) -> LearnedRisk:
         """Load a model file; ``expect`` maps config keys to required values.
 
-        The file is read with ``torch.load(weights_only=True)``: it can hold only tensors
-        and plain data, so loading it never runs code (a pickle that would is refused as
-        corrupt). Before the module is built, every field is checked: ``format`` one of
-        :data:`risk.model_file.READ_FORMATS`, ``feature_names`` a non-empty list of distinct known feature
-        names, ``hidden`` a positive int (not a bool), ``interaction`` a bool, ``config`` a
-        dict of plain JSON-like data, ``state_dict`` a dict of finite floating-point tensors
-        of the module's names and shapes, with ``std > 0``.
+        Nothing the file names is run, and nothing is allocated before it is checked
+        (:mod:`risk.model_file`): its zip directory and ``data.pkl`` are read first without
+        unpickling (only plain data, ``OrderedDict`` and plain tensors are known; any other
+        global is refused by name), every record must be no bigger than the file and
+        exactly the size its storage declares, and every field is checked: ``format`` one of
+        :data:`risk.model_file.READ_FORMATS`, ``feature_names`` a non-empty list of distinct
+        known feature names, ``hidden`` an int in 1..:data:`risk.model_file.MAX_HIDDEN` (not
+        a bool), ``interaction`` a bool, ``config`` a dict of plain JSON-like data,
+        ``state_dict`` a dict of floating-point tensors of the module's names and shapes,
+        each filling a storage of its own. Then ``torch.load(weights_only=True)`` reads the
+        tensors, which must be finite, with ``std > 0``.
 
-        Format 4 files also carry a sha256 checksum (over format, feature_names, hidden,
-        interaction, config and every tensor's name, dtype, shape and bytes), which is
-        recomputed and must match: a changed tensor value, a flipped byte or a tampered field
-        is refused. It guards against corruption and accidental edits, not an attacker, who
-        can recompute it. Formats 2 and 3 (written before) have no checksum: they get every
-        other check, but a changed finite value in them cannot be detected. Their config may
-        only hold plain data too (files from ``training/fit_risk.py`` do).
+        Format 4 files carry a sha256 checksum (over format, feature_names, hidden,
+        interaction, config and every tensor's name, dtype, shape and bytes as loaded),
+        which is recomputed and must match. What it does: it detects accidental damage, a
+        truncated or partly overwritten file, a flipped byte, a field or weight edited
+        without recomputing it. What it does not: it is not a signature. Anyone can alter a
+        weight and recompute it, so it proves nothing about who made a file or whether its
+        weights are good; load models only from sources you trust for that. Protection
+        against code in a file comes from the weights-only reading above, not from the
+        checksum.
+
+        Formats 2 and 3 (written before) have no checksum, so a changed finite value in
+        them cannot be detected: they are refused unless ``allow_unchecked=True``, and then
+        load with every other check and a :class:`UserWarning`. Save such a model again to
+        get a format 4 file. ``allow_unchecked`` changes nothing for format 4.
 
         Raises
         ------
         ValueError
-            Missing, unreadable or corrupt file, another format, a field of the wrong type
-            or value, a checksum mismatch, a NaN or inf tensor (named), weights that do not
-            fit the module, or a config that differs from ``expect`` (the message names the
-            keys). Every message names the file.
+            Missing, unreadable or corrupt file, a refused global, a record bigger than
+            the file or than its tensor, another format, an unchecked format without
+            ``allow_unchecked``, a field of the wrong type or value, a checksum mismatch, a
+            NaN or inf tensor (named), weights that do not fit the module, or a config that
+            differs from ``expect`` (the message names the keys). Every message names the
+            file, on one line.
         """
         path = Path(path)
-        try:
-            is_file = path.is_file()
-        except OSError as e:  # e.g. a folder on the way that cannot be searched
-            raise ValueError(f"model file {path} cannot be read: {e}") from None
-        if not is_file:
-            raise ValueError(f"model file {path} does not exist or is not a file")
-        try:
-            blob = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as e:  # noqa: BLE001 - any unzipping/unpickling problem means a bad file
-            raise ValueError(
-                f"model file {path} is corrupt or not a LearnedRisk file ({_load_error(e)}); it is read "
-                "with weights_only=True, which refuses anything but tensors and plain data"
-            ) from None
-        fields = _check_blob(blob, path)
-        if fields["format"] >= 4:
-            want = _checksum(blob)
-            if blob["checksum"] != want:
-                raise ValueError(f"model file {path} fails its checksum (file {blob['checksum']!r}, "
-                                 f"content {want!r}): it is corrupt or was modified")
-        state = blob["state_dict"]
-        names, hidden, interaction = fields["feature_names"], fields["hidden"], fields["interaction"]
-        # Names and shapes first, from a module on the meta device (no memory): a wrong
-        # ``hidden`` would otherwise allocate hidden^2 weights before load_state_dict noticed.
-        try:
+
+        def shapes(names: list[str], hidden: int, interaction: bool) -> dict[str, tuple[int, ...]]:
+            # A module on the meta device (no memory) gives the names and shapes to expect.
             with torch.device("meta"):
                 skeleton = cls(names, hidden=hidden, interaction=interaction)
-        except (RuntimeError, ValueError, OverflowError) as e:  # e.g. a width whose hidden^2 overflows
-            raise ValueError(
-                f"model file {path} does not fit this LearnedRisk (hidden={hidden}): {e}"
-            ) from None
-        _check_shapes(state, skeleton.state_dict(), path)
+            return {k: tuple(v.shape) for k, v in skeleton.state_dict().items()}
+
+        blob, fields = read_model_file(path, shapes, allow_unchecked=allow_unchecked)
+        state = blob["state_dict"]
         try:
-            model = cls(names, hidden=hidden, config=fields["config"], interaction=interaction)
+            model = cls(fields["feature_names"], hidden=fields["hidden"], config=fields["config"],
+                        interaction=fields["interaction"])
             model.load_state_dict(state)
         except (RuntimeError, KeyError, ValueError) as e:
             raise ValueError(f"model file {path} does not fit this LearnedRisk: {e}") from None
@@ -472,6 +471,9 @@ class LearnedRisk(nn.Module):
             if diff:
                 lines = ", ".join(f"{k}: file has {a!r}, expected {b!r}" for k, (a, b) in diff.items())
                 raise ValueError(f"model file {path} was trained with an incompatible config ({lines})")
+        if fields["format"] in UNCHECKED_FORMATS:
+            warnings.warn(f"model file {path} is format {fields['format']}, which has no checksum: loaded "
+                          "unchecked (allow_unchecked=True); save it again to get a checked file", stacklevel=2)
         model.eval()
         return model
 

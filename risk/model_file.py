@@ -1,9 +1,30 @@
 """Model files of :class:`risk.learned.LearnedRisk`: what a file may hold, and its checks.
 
-A file is read with ``torch.load(weights_only=True)`` (it cannot run code) and every field
-is checked before a module is built: types, finite tensors, names and shapes, and (format 4)
-a SHA-256 over the tensors and the identity fields. Formats 2 and 3 get every check but the
-checksum. Every error is a ValueError that names the file.
+A model file is the zip archive ``torch.save`` writes: ``data.pkl`` (a pickle of one dict of
+plain data and tensors) and one uncompressed record ``data/<key>`` per tensor storage.
+:func:`read_model_file` reads it in two passes, and nothing the file names is run or
+allocated before it has been checked:
+
+1. Without unpickling anything (:func:`risk.torch_archive.scan`): the zip's directory and
+   ``data.pkl``, walked opcode by opcode; only plain data, ``OrderedDict`` and plain tensors
+   are known, any other global is refused by name, and no record may unpack to more than
+   the whole file or differ from the size its storage declares. Then every field is type-
+   and range-checked (``hidden`` in 1..:data:`MAX_HIDDEN`), and every tensor must have the
+   shape the fields give the module and fill a storage of its own (no view into a bigger
+   one), so what ``torch.load`` will allocate is known and bounded by the file's size.
+2. ``torch.load(weights_only=True)`` then reads the tensors, which must be finite (and
+   ``std > 0``), and for format 4 the checksum is recomputed over their bytes as loaded.
+
+The checksum (format 4: SHA-256 over the identity fields and every tensor's name, dtype,
+shape and bytes) detects accidental damage: a truncated or partly overwritten file, a
+flipped byte, a field or weight edited without recomputing it. It is not a signature:
+anyone can alter a weight and recompute it with :func:`_checksum`, so it says nothing
+about who made a file or whether its weights are any good. What keeps a model file from
+running code is the weights-only reading of steps 1 and 2, not the checksum.
+
+Formats 2 and 3 have no checksum: they are read only on request (``allow_unchecked=True``,
+with a warning), and get every other check. Every error is a ValueError that names the
+file, on one line.
 """
 
 from __future__ import annotations
@@ -11,8 +32,10 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import re
-from collections.abc import Mapping
+import reprlib
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -20,16 +43,25 @@ import numpy as np
 import torch
 
 from .features import EXTRA_FEATURES, FEATURE_NAMES
+from .torch_archive import TensorRef, scan
 
 # 2: batched heads (w1..b3 of shape (K, ., .)); 3: + optional interaction head;
 # 4: + sha256 checksum (see _checksum), config stored as plain JSON-like data
 MODEL_FORMAT = 4
 READ_FORMATS = (2, 3, 4)
+UNCHECKED_FORMATS = (2, 3)
+"""Formats without a checksum: read only with ``allow_unchecked=True``, with a warning."""
+MAX_HIDDEN = 4096
+"""Widest hidden layer a model file may declare: with at most 8 heads, 512 MB of float32
+weights, so no file can ask for more memory than that before its tensors are read."""
 # Fields of a model file: required in every format, optional before format 4, and all of them
 # (nothing else) in format 4.
 _REQUIRED_FIELDS = frozenset({"format", "feature_names", "hidden", "state_dict"})
 _FORMAT4_FIELDS = _REQUIRED_FIELDS | {"interaction", "config", "checksum"}
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
+_HEX64 = re.compile(r"[0-9a-f]{64}")
+_short = reprlib.Repr()
+_short.maxstring = _short.maxother = 40
 
 
 def _plain(value: Any) -> Any:
@@ -69,34 +101,88 @@ def _check_plain(value: Any, where: str) -> None:
         for i, v in enumerate(value):
             _check_plain(v, f"{where}[{i}]")
         return
-    raise ValueError(f"{where} holds a {type(value).__name__}, not plain data")
+    kind = "Tensor" if isinstance(value, TensorRef) else type(value).__name__
+    raise ValueError(f"{where} holds a {kind}, not plain data")
+
+
+# -- checks ------------------------------------------------------------------------------------
+def _fills_storage(shape: tuple[int, ...], stride: tuple[int, ...], offset: int, storage_numel: int) -> bool:
+    """True if a tensor is its whole storage, in row-major order (the stride of a size-1
+    dimension does not matter: torch.save keeps whatever it was)."""
+    if offset != 0 or storage_numel != math.prod(shape):
+        return False
+    step = 1
+    for n, st in zip(reversed(shape), reversed(stride)):
+        if n != 1 and st != step:
+            return False
+        step *= n
+    return True
+
+
+def _storage_of(t: torch.Tensor | TensorRef) -> tuple[object, int, int]:
+    """(identity, offset, numel) of a tensor's storage."""
+    if isinstance(t, TensorRef):
+        return t.storage, t.offset, t.storage.numel
+    s = t.untyped_storage()
+    return (s.data_ptr() or id(t)), t.storage_offset(), s.nbytes() // t.element_size()
+
+
+def _check_own_storages(state: Mapping[str, Any], prefix: str) -> None:
+    """Each tensor fills a storage of its own, so what is read for it is exactly its bytes:
+    a view into a bigger storage would load bytes that no check and no checksum sees."""
+    owner: dict[object, str] = {}
+    for name, t in state.items():
+        key, offset, numel = _storage_of(t)
+        if not _fills_storage(tuple(t.shape), tuple(t.stride()), offset, numel):
+            raise ValueError(f"{prefix}: tensor {name!r} of shape {tuple(t.shape)} is a view into a storage of "
+                             f"{numel} elements (offset {offset}, strides {tuple(t.stride())}); a model file "
+                             "holds each tensor in a storage of its own")
+        if key in owner:
+            raise ValueError(f"{prefix}: tensors {owner[key]!r} and {name!r} share one storage")
+        owner[key] = name
+
+
+def _own_storage(t: torch.Tensor) -> torch.Tensor:
+    """``t`` if it fills its storage, else a compact copy (what :meth:`LearnedRisk.save` writes)."""
+    if _fills_storage(tuple(t.shape), t.stride(), *_storage_of(t)[1:]):
+        return t
+    return t.clone(memory_format=torch.contiguous_format)
 
 
 def _checksum(blob: Mapping[str, Any]) -> str:
     """sha256 hex digest of a model blob's identity fields and state_dict tensors.
 
     The fields go in as canonical JSON (sorted keys); each tensor, in sorted name order, as
-    its name, dtype and shape, then the raw bytes of the contiguous CPU tensor (whose length
-    the dtype and shape fix, so the stream is unambiguous).
+    its name, dtype and shape, then every byte of its storage, which it must fill (see
+    :func:`_check_own_storages`): the bytes hashed are the bytes loaded, and their length
+    the dtype and shape fix, so the stream is unambiguous. For such a tensor these are the
+    bytes of the tensor itself, as format 4 always hashed them.
     """
     h = hashlib.sha256()
     ident = {k: blob[k] for k in ("format", "feature_names", "hidden", "interaction", "config")}
     h.update(json.dumps(ident, sort_keys=True).encode())
     state = blob["state_dict"]
+    _check_own_storages(state, "checksum")
     for name in sorted(state):
-        t = state[name].detach().to("cpu")
-        # A fresh dense copy: .contiguous() keeps the odd stride of a size-1 dimension (which
-        # a damaged file can hold), and a byte view needs stride 1.
-        dense = torch.empty(t.shape, dtype=t.dtype).copy_(t).reshape(-1)
+        t = state[name].detach()
+        if t.device.type != "cpu":
+            t = _own_storage(t.to("cpu"))
+        raw = torch.empty(0, dtype=torch.uint8).set_(t.untyped_storage())
         h.update(b"\0" + json.dumps([name, str(t.dtype), list(t.shape)]).encode() + b"\0")
-        h.update(dense.view(torch.uint8).numpy().tobytes())
+        h.update(raw.numpy())
     return h.hexdigest()
 
 
-def _check_tensors(state: Mapping[str, torch.Tensor], prefix: str) -> None:
+def _check_tensors(state: Mapping[str, Any], prefix: str) -> None:
     """Floating-point, dense, finite tensors and a positive ``std``: a NaN or a zero std
-    would otherwise surface only inside a planner, far from the file that caused it."""
+    would otherwise surface only inside a planner, far from the file that caused it. A
+    :class:`TensorRef` (not read yet) gets the type checks only."""
     for name, t in state.items():
+        if isinstance(t, TensorRef):
+            if not t.is_floating_point():
+                raise ValueError(f"{prefix}: state_dict[{name!r}] is a {t.layout} {t.dtype} tensor, not a dense "
+                                 "floating-point tensor")
+            continue
         if not isinstance(t, torch.Tensor) or t.layout != torch.strided or not t.is_floating_point():
             what = type(t).__name__ if not isinstance(t, torch.Tensor) else f"{t.layout} {t.dtype} tensor"
             raise ValueError(
@@ -105,41 +191,46 @@ def _check_tensors(state: Mapping[str, torch.Tensor], prefix: str) -> None:
         if not bool(torch.isfinite(t).all()):
             raise ValueError(f"{prefix}: tensor {name!r} holds NaN or inf")
     std = state.get("std")
-    if std is not None and not bool((std > 0).all()):
+    if isinstance(std, torch.Tensor) and not bool((std > 0).all()):
         raise ValueError(f"{prefix}: tensor 'std' (feature normalisation) must be > 0")
 
 
-def _check_blob(blob: Any, path: Path) -> dict[str, Any]:
-    """Validate the fields of a loaded model file; returns them with the old formats'
-    defaults filled in (no interaction head, empty config)."""
+def _check_blob(blob: Any, path: Path, allow_unchecked: bool = False) -> dict[str, Any]:
+    """Validate the fields of a model file (as declared, or as loaded); returns them with the
+    old formats' defaults filled in (no interaction head, empty config)."""
     bad = f"model file {path}"
     if not isinstance(blob, dict):
         raise ValueError(f"{bad} is not a LearnedRisk file: it holds a {type(blob).__name__}, not a dict")
     fmt = blob.get("format")
     if type(fmt) is not int or fmt not in READ_FORMATS:
         raise ValueError(f"{bad} has format {fmt!r}, this code reads {READ_FORMATS}")
-    required = _FORMAT4_FIELDS if fmt >= 4 else _REQUIRED_FIELDS
+    if fmt in UNCHECKED_FORMATS and not allow_unchecked:
+        raise ValueError(f"{bad} is format {fmt}, from before model files had a checksum (a changed weight in it "
+                         "cannot be detected): if you trust it, load it with LearnedRisk.load(path, "
+                         f"allow_unchecked=True) and save it again as format {MODEL_FORMAT}")
+    required = _REQUIRED_FIELDS if fmt in UNCHECKED_FORMATS else _FORMAT4_FIELDS
     missing = sorted(required - blob.keys())
     if missing:
         raise ValueError(f"{bad} (format {fmt}) lacks the fields {missing}")
-    if fmt >= 4:
+    if fmt not in UNCHECKED_FORMATS:
         extra = sorted(map(str, blob.keys() - _FORMAT4_FIELDS))
         if extra:
             raise ValueError(f"{bad} (format {fmt}) has unknown fields {extra}")
-        if not isinstance(blob["checksum"], str):
-            raise ValueError(f"{bad}: checksum must be a str, got {type(blob['checksum']).__name__}")
+        checksum = blob["checksum"]
+        if not isinstance(checksum, str) or not _HEX64.fullmatch(checksum):
+            raise ValueError(f"{bad}: checksum must be a str of 64 hex digits (sha256), got {_short.repr(checksum)}")
     names = blob["feature_names"]
     if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
-        raise ValueError(f"{bad}: feature_names must be a non-empty list of str, got {names!r}")
+        raise ValueError(f"{bad}: feature_names must be a non-empty list of str, got {_short.repr(names)}")
     hidden = blob["hidden"]
-    if type(hidden) is not int or hidden < 1:  # type(): a bool is an int, and not a width
-        raise ValueError(f"{bad}: hidden must be a positive int, got {hidden!r}")
+    if type(hidden) is not int or not 1 <= hidden <= MAX_HIDDEN:  # type(): a bool is an int, and not a width
+        raise ValueError(f"{bad}: hidden must be a positive int up to {MAX_HIDDEN}, got {_short.repr(hidden)}")
     interaction = blob.get("interaction", False)
     if type(interaction) is not bool:
-        raise ValueError(f"{bad}: interaction must be a bool, got {interaction!r}")
+        raise ValueError(f"{bad}: interaction must be a bool, got {_short.repr(interaction)}")
     unknown = [n for n in names if n not in FEATURE_NAMES and n not in EXTRA_FEATURES]
     if unknown:
-        raise ValueError(f"{bad} has heads for unknown features {unknown}")
+        raise ValueError(f"{bad} has heads for unknown features {_short.repr(unknown)}")
     if len(set(names)) != len(names):
         raise ValueError(f"{bad}: feature_names repeat a feature: {names}")
     six = len(FEATURE_NAMES)
@@ -148,7 +239,7 @@ def _check_blob(blob: Any, path: Path) -> dict[str, Any]:
             f"{bad}: an interaction head needs the features {FEATURE_NAMES} in order first, got {names}"
         )
     config = blob.get("config", {})
-    if config is None and fmt < 4:  # an old model saved without a config
+    if config is None and fmt in UNCHECKED_FORMATS:  # an old model saved without a config
         config = {}
     if not isinstance(config, dict):
         raise ValueError(f"{bad}: config must be a dict, got {type(config).__name__}")
@@ -164,22 +255,85 @@ def _check_blob(blob: Any, path: Path) -> dict[str, Any]:
             "config": config}
 
 
-def _check_shapes(state: Mapping[str, torch.Tensor], want: Mapping[str, torch.Tensor], path: Path) -> None:
+def _check_shapes(state: Mapping[str, Any], want: Mapping[str, tuple[int, ...]], path: Path) -> None:
     missing, extra = sorted(want.keys() - state.keys()), sorted(state.keys() - want.keys())
     if missing or extra:
         raise ValueError(f"model file {path} does not fit this LearnedRisk: missing tensors {missing}, "
-                         f"unexpected tensors {extra}")
-    for name, w in want.items():
-        if tuple(state[name].shape) != tuple(w.shape):
+                         f"unexpected tensors {_short.repr(extra)}")
+    for name, shape in want.items():
+        if tuple(state[name].shape) != tuple(shape):
             raise ValueError(f"model file {path} does not fit this LearnedRisk: tensor {name!r} has shape "
-                             f"{tuple(state[name].shape)}, the model needs {tuple(w.shape)}")
+                             f"{tuple(state[name].shape)}, the model needs {tuple(shape)}")
 
 
 def _load_error(e: Exception) -> str:
-    """A short reason from a torch.load failure. A weights-only refusal's message starts with
-    advice to retry with the safe loader switched off, which is exactly what must not be done: keep
-    only its paragraph naming what was refused."""
+    """A one-line reason from a torch.load failure. A weights-only refusal's message starts
+    with advice to retry with the safe loader switched off, which is exactly what must not be
+    done: keep only its paragraph naming what was refused."""
     parts = [p.strip() for p in _ANSI.sub("", str(e)).split("\n\n") if p.strip()]
     if len(parts) > 1 and parts[0].startswith("Weights only load failed"):
         parts = parts[1:]
-    return f"{type(e).__name__}: {parts[0] if parts else 'no detail'}"
+    return f"{type(e).__name__}: {' '.join((parts[0] if parts else 'no detail').split())}"
+
+
+# -- reading -----------------------------------------------------------------------------------
+Shapes = Callable[[list[str], int, bool], Mapping[str, tuple[int, ...]]]
+"""``(feature_names, hidden, interaction) -> {tensor name: shape}`` of the module a file describes."""
+
+
+def read_model_file(path: str | Path, shapes: Shapes, allow_unchecked: bool = False) -> tuple[dict, dict]:
+    """The checked content of a model file and its fields (see the module docstring).
+
+    ``shapes`` gives the tensors the fields' module has; every check that needs no tensor
+    bytes runs before ``torch.load``. Returns ``(blob, fields)``: the loaded dict and
+    ``format``, ``feature_names``, ``hidden``, ``interaction``, ``config``.
+
+    Raises
+    ------
+    ValueError
+        Naming the file, on one line: missing or unreadable, not a torch zip archive, a
+        record that unpacks to more than the file holds, a refused global or opcode in
+        data.pkl, a storage whose size differs from its record or from its tensor, a field
+        of the wrong type or range, an old format without ``allow_unchecked``, a tensor of
+        the wrong name, shape or dtype, non-finite, or a checksum mismatch.
+    """
+    path = Path(path)
+    bad = f"model file {path}"
+    try:
+        is_file = path.is_file()
+    except OSError as e:  # e.g. a folder on the way that cannot be searched
+        raise ValueError(f"{bad} cannot be read: {e}") from None
+    if not is_file:
+        raise ValueError(f"{bad} does not exist or is not a file")
+    declared, storages = scan(path)
+    fields = _check_blob(declared, path, allow_unchecked)
+    try:
+        want = shapes(fields["feature_names"], fields["hidden"], fields["interaction"])
+    except (RuntimeError, ValueError, OverflowError, TypeError) as e:
+        raise ValueError(f"{bad} does not fit this LearnedRisk (hidden={fields['hidden']}): {e}") from None
+    state = declared["state_dict"]
+    _check_shapes(state, want, path)
+    _check_own_storages(state, bad)
+    used = {id(t.storage) for t in state.values()}
+    stray = sorted((k for k, s in storages.items() if id(s) not in used), key=int)
+    if stray:  # e.g. a tensor in the _metadata of a state_dict's OrderedDict
+        raise ValueError(f"{bad}: data.pkl declares storages {stray[:5]} that are no state_dict tensor's")
+    # Everything torch.load will allocate is now known: the tensors of the module, each exactly
+    # its record's size, no record bigger than the file.
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unzipping/unpickling problem means a bad file
+        raise ValueError(
+            f"{bad} is corrupt or not a LearnedRisk file ({_load_error(e)}); it is read "
+            "with weights_only=True, which refuses anything but tensors and plain data"
+        ) from None
+    if json.dumps(_check_blob(blob, path, allow_unchecked), sort_keys=True) != json.dumps(fields, sort_keys=True):
+        raise ValueError(f"{bad} is corrupt: torch.load read other fields than its data.pkl declares")
+    _check_shapes(blob["state_dict"], want, path)
+    _check_own_storages(blob["state_dict"], bad)
+    if fields["format"] not in UNCHECKED_FORMATS:
+        got = _checksum(blob)
+        if blob["checksum"] != got:
+            raise ValueError(f"{bad} fails its checksum (file {blob['checksum']!r}, content {got!r}): it is "
+                             "corrupt or was modified")
+    return blob, fields

@@ -186,12 +186,14 @@ def test_interaction_save_load_elements_and_fit(tmp_path):
 
 
 def test_reads_format_2_files(tmp_path):
-    """Files written before the interaction head (format 2) still load, without it."""
+    """Files written before the interaction head (format 2) still load on request
+    (``allow_unchecked=True``: they have no checksum), without it."""
     m = LearnedRisk()
     f = tmp_path / "old.pt"
     torch.save({"format": 2, "feature_names": list(FEATURE_NAMES), "hidden": 16, "state_dict": m.state_dict(),
                 "config": {}}, f)
-    m2 = LearnedRisk.load(f)
+    with pytest.warns(UserWarning, match="format 2, which has no checksum"):
+        m2 = LearnedRisk.load(f, allow_unchecked=True)
     assert not m2.interaction and m2.element_names == FEATURE_NAMES
     x = np.linspace(0, 2, 5)
     np.testing.assert_array_equal(m.curve("turn")(x), m2.curve("turn")(x))

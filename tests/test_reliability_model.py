@@ -75,7 +75,7 @@ def test_load_never_runs_code_from_the_file(tmp_path, writer):
         with open(f, "wb") as fh:
             pickle.dump(blob, fh, protocol=2)
     with pytest.raises(ValueError, match=_names(f)) as err:
-        LearnedRisk.load(f)
+        LearnedRisk.load(f, allow_unchecked=True)  # the opt-in: only the loader stands in the way
     assert not marker.exists(), "loading the model file ran code from it"
     assert "weights_only=False" not in str(err.value)  # no advice to load it unsafely
 
@@ -91,7 +91,7 @@ def test_load_refuses_non_finite_tensors(tmp_path, fmt, value):
     f = tmp_path / "nan.pt"
     torch.save(_blob(m, fmt=fmt, state_dict=state), f)
     with pytest.raises(ValueError, match=_names(f) + r".*'heads\.w2'.*NaN or inf"):
-        LearnedRisk.load(f)
+        LearnedRisk.load(f, allow_unchecked=True)
 
 
 def _data_offset(raw: bytes, f: Path) -> tuple[int, int]:
@@ -219,7 +219,7 @@ def test_load_checks_hidden(tmp_path, fmt, hidden):
     f = tmp_path / "hidden.pt"
     torch.save(_blob(_model(), fmt=fmt, hidden=hidden), f)
     with pytest.raises(ValueError, match=_names(f) + ".*hidden must be a positive int"):
-        LearnedRisk.load(f)
+        LearnedRisk.load(f, allow_unchecked=True)
 
 
 @pytest.mark.parametrize(
@@ -247,7 +247,7 @@ def test_load_checks_field_types(tmp_path, fields, message):
     f = tmp_path / "fields.pt"
     torch.save(_blob(_model(), fmt=3, **fields), f)
     with pytest.raises(ValueError, match=_names(f) + ".*" + message):
-        LearnedRisk.load(f)
+        LearnedRisk.load(f, allow_unchecked=True)
 
 
 def test_load_checks_tensor_names_shapes_and_std(tmp_path):
@@ -319,12 +319,14 @@ def test_checksum_catches_tampering(tmp_path, tamper):
 
 def test_reads_format_3_files(tmp_path):
     """Files of the previous save (format 3: the module's OrderedDict state_dict, no
-    checksum) still load, weights-only, with the interaction head."""
+    checksum) still load on request (``allow_unchecked=True``, with a warning), weights-only,
+    with the interaction head."""
     m = _model(interaction=True)
     f = tmp_path / "old.pt"
     torch.save({"format": 3, "feature_names": list(FEATURE_NAMES), "hidden": 16, "interaction": True,
                 "state_dict": m.state_dict(), "config": {"scene_hash": "abc"}}, f)
-    m2 = LearnedRisk.load(f, expect={"scene_hash": "abc"})
+    with pytest.warns(UserWarning, match="format 3, which has no checksum"):
+        m2 = LearnedRisk.load(f, expect={"scene_hash": "abc"}, allow_unchecked=True)
     assert m2.interaction
     x = _features()
     np.testing.assert_array_equal(m.risk(x), m2.risk(x))

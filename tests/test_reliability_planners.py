@@ -252,7 +252,7 @@ SLOW = {
         g := _empty(20, 20), _paper(g), 8, lookback=4, time_limit=tl), (0, 0), (19, 19)),
     "exact compiled": ("ExactTetherPlanner", lambda tl: ExactTetherPlanner(
         *_tether24(), 8, time_limit=tl), (0, 0), (23, 23)),
-    "exact compiled via RiskAwarePlanner": ("ExactTetherPlanner", lambda tl: RiskAwarePlanner(
+    "exact compiled via RiskAwarePlanner": ("RiskAwarePlanner(traverse='exact')", lambda tl: RiskAwarePlanner(
         *_tether24(), 8, traverse="exact", time_limit=tl), (0, 0), (23, 23)),
     "exact label search": ("ExactTetherPlanner", lambda tl: ExactTetherPlanner(
         _empty(60, 60), [_muddy60()], 8, time_limit=tl), (0, 0), (59, 59)),

@@ -12,7 +12,8 @@ Layout of the output folder::
     shard_00000.npz    trials of jobs [0, shard_trials), ...
     .collect.lock      held (flock) by the running collector; holds its pid
 
-One collector at a time per folder: a second one fails at once, naming the first's pid.
+One collector at a time per folder (:mod:`training.lock`): a second one fails at once,
+naming the first's pid, before it writes anything.
 Every shard found on ``--resume`` is checked against the plan (index, job ids, plan hash;
 :class:`training.shards.ShardPlan`), and workers exit when the collector dies
 (:func:`training.workers.die_with_parent`).
@@ -21,8 +22,6 @@ Every shard found on ``--resume`` is checked against the plan (index, job ids, p
 from __future__ import annotations
 
 import argparse
-import contextlib
-import fcntl
 import json
 import os
 import sys
@@ -34,6 +33,7 @@ from tqdm import tqdm
 
 from training import atomic
 from training import config as C
+from training import lock
 from training.executor import BACKENDS, Executor, add_arguments, tick
 from training.log import add_quiet, quiet_requested, setup
 from training.shards import (
@@ -50,14 +50,18 @@ from training.shards import (
     write_shard,
 )
 
-__all__ = ["CollectConfig", "CollectionLockedError", "check_scene", "plan_paths", "collect", "fly_paths", "trial_seed",
-           "main", "LOCK_FILE"]
+__all__ = ["CollectConfig", "CollectionLockedError", "check_scene", "plan_paths", "collect", "collect_into",
+           "hold_folder", "fly_paths", "trial_seed", "main", "LOCK_FILE"]
 
 LOCK_FILE = ".collect.lock"
 
+CollectionLockedError = lock.FolderLockedError
+"""Another collector holds the output folder; the message names its pid."""
 
-class CollectionLockedError(ValueError):
-    """Another collector holds the output folder; the message names its pid."""
+MAX_PATHS, MAX_TRIALS, MAX_JOBS, MAX_STATES, MAX_WORKERS = 100_000, 1_000_000, 10_000_000, 1_000, 4_096
+"""Upper bounds of the collection's counts: far above any study's (configs/fit_interaction.yaml
+plans 830 paths and 14,000 trials), low enough that a typo fails at once, not after hours or
+gigabytes."""
 
 
 @dataclass
@@ -111,6 +115,13 @@ class CollectConfig:
             raise C.ConfigError(f"collect.families: unknown or empty {bad}; known: {FAMILIES}")
         if self.workers < 0:
             raise C.ConfigError("collect.workers must be >= 0 (0 = all cores)")
+        for k, hi in (("train_paths", MAX_PATHS), ("eval_paths", MAX_PATHS), ("train_trials", MAX_TRIALS),
+                      ("eval_trials", MAX_TRIALS), ("shard_trials", MAX_TRIALS), ("max_states", MAX_STATES),
+                      ("workers", MAX_WORKERS)):
+            C.check_at_most(getattr(self, k), hi, f"collect.{k}")
+        C.check_at_most(self.train_paths * self.train_trials + self.eval_paths * self.eval_trials, MAX_JOBS,
+                      "collect.train_paths * collect.train_trials + collect.eval_paths * collect.eval_trials")
+        C.check_seed(self.seed, "collect.seed")
         if self.backend not in BACKENDS:
             raise C.ConfigError(f"collect.backend must be one of {list(BACKENDS)}, got {self.backend!r}")
         if self.address is not None and self.backend != "ray":
@@ -245,31 +256,11 @@ def fly_paths(scene: str | Path, jobs: list[tuple[list, int]], workers: int = 0,
 
 
 # -- main side -----------------------------------------------------------------------------------
-@contextlib.contextmanager
-def _folder_lock(out: Path):
-    """Hold an exclusive lock on the collection folder ``out`` (``flock`` on :data:`LOCK_FILE`,
-    which holds the owner's pid); another holder makes it fail at once. The kernel drops the
-    lock when this process dies, however it dies."""
-    f = out / LOCK_FILE
-    fd = os.open(f, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        owner = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
-        os.close(fd)
-        raise CollectionLockedError(
-            f"a collection is already running in {out} (pid {owner}, it holds {f}); "
-            "wait for it to finish, or use another --out"
-        ) from None
-    except BaseException:
-        os.close(fd)
-        raise
-    try:
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        yield
-    finally:
-        os.close(fd)  # releases the lock; the file stays (removing it would race a new holder)
+def hold_folder(cfg: CollectConfig, flag: str = "collect.out"):
+    """Context manager: the trial folder of ``cfg``, created and held by this collector
+    (:func:`training.lock.hold` on :data:`LOCK_FILE`) for the block; a second collector on the
+    folder fails at once (CollectionLockedError naming this one's pid)."""
+    return lock.hold(resolve(cfg.out), LOCK_FILE, "a collection", flag)
 
 
 def _plan_file(out: Path, cfg: CollectConfig, resume: bool) -> dict:
@@ -326,23 +317,23 @@ def collect(cfg: CollectConfig, resume: bool = True, progress: bool = True, flag
     OutDirError
         The output folder cannot be written.
     CollectionLockedError
-        Another collector is running in the output folder.
+        Another collector is running in the output folder (nothing is written then).
     ShardError
         The folder holds another collection's trials, or a shard that is not the planned one.
     """
     scene = str(check_scene(cfg.scene, cfg.physics))
     physics = None if cfg.physics is None else str(resolve(cfg.physics))
     # The pool first: a Ray cluster that cannot be reached fails before anything is written.
-    with (pool if pool is not None else executor(scene, cfg.workers, physics, cfg.backend, cfg.address)) as ex:
-        out = atomic.prepare_out(resolve(cfg.out), flag=flag)
-        with _folder_lock(out):
-            _collect_into(out, cfg, ex, resume, progress)
+    with (pool if pool is not None else executor(scene, cfg.workers, physics, cfg.backend, cfg.address)) as ex, \
+            hold_folder(cfg, flag) as out:
+        collect_into(out, cfg, ex, resume, progress)
     return out
 
 
-def _collect_into(out: Path, cfg: CollectConfig, ex: Executor, resume: bool, progress: bool) -> None:
+def collect_into(out: Path, cfg: CollectConfig, ex: Executor, resume: bool = True, progress: bool = True) -> None:
     """Fly the shards of ``out``'s plan that are not there yet; the driver writes each one
-    (atomically) as it arrives."""
+    (atomically) as it arrives. ``out`` must be held (:func:`hold_folder`); :func:`collect`
+    does both. A write the disk refuses is an OutDirError naming the file."""
     for stale in stale_temps(out):
         stale.unlink(missing_ok=True)  # its writer died: the shard is flown again
     saved = _plan_file(out, cfg, resume)
@@ -357,7 +348,11 @@ def _collect_into(out: Path, cfg: CollectConfig, ex: Executor, resume: bool, pro
               disable=not progress) as bar:
         for i, trials in ex.run(_fly_shard, tasks, progress=bar):
             s, jobs = todo[i]
-            write_shard(out / shard_name(s), trials, meta | {"shard": s, "jobs": [j[0] for j in jobs]})
+            f = out / shard_name(s)
+            try:
+                write_shard(f, trials, meta | {"shard": s, "jobs": [j[0] for j in jobs]})  # removes its temp on failure
+            except OSError as e:
+                raise atomic.write_failed(f, e) from None
 
 
 def _identity(cfg: CollectConfig) -> dict:
@@ -386,15 +381,14 @@ def main(argv: list[str] | None = None) -> Path:
     for k in ("backend", "address"):
         if getattr(a, k) is not None:
             over[k] = getattr(a, k)
-    data_path = a.config
-    if data_path and Path(data_path).is_file():  # a missing file: C.load says so
-        import yaml
-
-        raw = yaml.safe_load(Path(data_path).read_text()) or {}
-        if isinstance(raw, dict) and "collect" in raw:
-            over = C._deep_update(dict(raw["collect"]), over)
-            data_path = None
-    cfg = C.load(CollectConfig, data_path, over)
+    data: dict = {}
+    if a.config:
+        data = C.read_yaml(a.config)  # the strict loader; a missing or broken file: one line naming it
+        if "collect" in data:
+            data = data["collect"] if data["collect"] is not None else {}
+            if not isinstance(data, dict):
+                raise C.ConfigError(f"{a.config}: section 'collect' must be a mapping, got {C.short_repr(data)}")
+    cfg = C.load(CollectConfig, None, C._deep_update(dict(data), over))
     return collect(cfg, resume=a.resume, progress=not a.quiet, flag="--out" if a.out else "collect.out")
 
 

@@ -18,11 +18,29 @@ from typing import Any
 import yaml
 
 from envs.config import ConfigError, coerce, read_yaml, yaml_problem
+from risk.yamlio import load as yaml_load
+from risk.yamlio import short_repr
 
-__all__ = ["ConfigError", "load", "load_section", "to_dict", "config_hash", "parse_overrides", "read_yaml", "SECTIONS"]
+__all__ = ["ConfigError", "load", "load_section", "to_dict", "config_hash", "parse_overrides", "read_yaml",
+           "short_repr", "check_seed", "check_at_most", "SEED_MAX", "SECTIONS"]
 
 SECTIONS = ("fit", "rl", "evaluate")
 """Sections of a shared config file (e.g. configs/quick.yaml), one per script."""
+SEED_MAX = 2**32 - 1
+"""Largest seed of a job: numpy's ``default_rng`` and ``SeedSequence``, ``torch.manual_seed``
+and SB3's ``set_random_seed`` all take 0 .. 2**32 - 1 (the trial seeds are 32-bit too)."""
+
+
+def check_seed(seed: int, key: str = "seed") -> None:
+    """Raise ConfigError, naming ``key`` and the range, unless ``0 <= seed <= SEED_MAX``."""
+    if not 0 <= seed <= SEED_MAX:
+        raise ConfigError(f"{key} must be in [0, 2**32 - 1] = [0, {SEED_MAX}], got {short_repr(seed)}")
+
+
+def check_at_most(value: float, hi: float, key: str) -> None:
+    """Raise ConfigError, naming ``key`` and the bound, when ``value > hi``."""
+    if value > hi:
+        raise ConfigError(f"{key} must be at most {hi:,}, got {short_repr(value)}")
 
 
 def to_dict(cfg: Any) -> dict:
@@ -39,7 +57,7 @@ def config_hash(cfg: Any) -> str:
 def _build(tp: type, value: Any, key: str) -> Any:
     """A nested dataclass of a run config: its defaults merged with ``value``."""
     if not isinstance(value, dict):
-        raise ConfigError(f"{key}: expected a mapping, got {value!r}")
+        raise ConfigError(f"{key}: expected a mapping, got {short_repr(value)}")
     return _merge(tp(), value, key + ".")
 
 
@@ -49,7 +67,7 @@ def _merge(base: Any, data: dict, prefix: str = "") -> Any:
     changes = {}
     for k, v in data.items():
         if k not in names:
-            raise ConfigError(f"unknown config key {prefix}{k!r}; known: {sorted(names)}")
+            raise ConfigError(f"unknown config key {prefix}{short_repr(k)}; known: {sorted(names)}")
         tp = hints[k]
         if dataclasses.is_dataclass(tp) and isinstance(v, dict):
             changes[k] = _merge(getattr(base, k), v, f"{prefix}{k}.")
@@ -63,7 +81,8 @@ def _merge(base: Any, data: dict, prefix: str = "") -> Any:
 
 
 def parse_overrides(items: list[str] | None) -> dict:
-    """``["a.b=3", "c=x"]`` -> nested dict, values parsed as YAML scalars.
+    """``["a.b=3", "c=x"]`` -> nested dict, values parsed as YAML (the config files' strict
+    loader, :func:`risk.yamlio.load`: no anchors, aliases or duplicate keys).
 
     A later override of the same key wins (``a=1 a=2`` sets 2). Overrides that set a key
     both as a whole and inside it (``a=1 a.b=2``, in either order) clash: ConfigError
@@ -73,21 +92,22 @@ def parse_overrides(items: list[str] | None) -> dict:
     given: dict[tuple[str, ...], str] = {}  # dotted key of each override -> the override
     for item in items or []:
         if "=" not in item:
-            raise ConfigError(f"override {item!r} must look like key=value")
+            raise ConfigError(f"override {short_repr(item)} must look like key=value")
         key, raw = item.split("=", 1)
         parts = tuple(key.split("."))
         if not all(p.strip() for p in parts):
-            raise ConfigError(f"override {item!r}: empty key in {key!r}")
+            raise ConfigError(f"override {short_repr(item)}: empty key in {short_repr(key)}")
         for other, before in given.items():
             n = min(len(other), len(parts))
             if other != parts and other[:n] == parts[:n]:
                 whole = ".".join(parts[:n])
-                raise ConfigError(f"overrides {before!r} and {item!r} clash: one sets {whole} as a whole, "
+                raise ConfigError(f"overrides {short_repr(before)} and {short_repr(item)} clash: "
+                                  f"one sets {whole} as a whole, "
                                   "the other a key inside it")
         try:
-            value = yaml.safe_load(raw)
+            value = yaml_load(raw)  # the config files' strict YAML: no aliases, no duplicate keys
         except yaml.YAMLError as e:
-            raise ConfigError(f"override {item!r}: value is not valid YAML ({yaml_problem(e)})") from None
+            raise ConfigError(f"override {short_repr(item)}: value is not valid YAML ({yaml_problem(e)})") from None
         given[parts] = item
         node = out
         for p in parts[:-1]:
@@ -124,10 +144,10 @@ def load_section(cls: type, path: str | Path, section: str, overrides: dict | No
     if any(k in SECTIONS for k in raw):
         unknown = [k for k in raw if k not in SECTIONS]
         if unknown:
-            raise ConfigError(f"{p}: unknown section(s) {unknown}; sections are {SECTIONS}")
+            raise ConfigError(f"{p}: unknown section(s) {short_repr(unknown)}; sections are {SECTIONS}")
         data = raw.get(section) or {}
         if not isinstance(data, dict):
-            raise ConfigError(f"{p}: section {section!r} must be a mapping, got {data!r}")
+            raise ConfigError(f"{p}: section {section!r} must be a mapping, got {short_repr(data)}")
         data = dict(data)
     else:
         data = raw

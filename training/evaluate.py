@@ -17,7 +17,10 @@ method: success rate with a Wilson 95% CI, predicted path risk (Eq. 3 with the l
 vs observed failure rate, failure-reason counts, compute cost (planning or inference time;
 training time). Writes ``results.json``, ``results.md`` and figures (``paths.png``: paths
 coloured by state risk; ``failures.png``: where trials failed) to ``runs/<name>/`` or
-``--out DIR``; ``--readme`` copies the table into README.md.
+``--out DIR``; ``--readme`` copies the table into README.md. ``results.json`` is written last
+in the folder: a folder without it is unfinished (an earlier run's is removed before anything
+else is written). The output folder is held (:mod:`training.lock`) for the whole run: a second
+run on it fails at once, naming the first.
 """
 
 from __future__ import annotations
@@ -37,9 +40,9 @@ import numpy as np
 import yaml
 
 import risk
-from training import atomic
+from training import atomic, lock
 from training import config as C
-from training.collect_trials import fly_paths, resolve, trial_seed
+from training.collect_trials import MAX_TRIALS, MAX_WORKERS, fly_paths, resolve, trial_seed
 from training.executor import BACKENDS, Executor, ExecutorError, tick
 from training.log import LOGGER, add_quiet, quiet_requested, setup
 from training.metrics import ci_gap, wilson_interval
@@ -56,6 +59,10 @@ README_FIGURE = "docs/figures/planned_paths.png"
 """Where ``--readme`` also puts the run's ``paths.png`` (the README shows it)."""
 CALIBRATION_TOLERANCE = 0.03
 """How far outside the Wilson CI a predicted path risk may lie and still count as calibrated."""
+FINISHED = "results.json"
+"""The file the job writes last in its folder: a run folder without it is unfinished."""
+MAX_EPISODE_STEPS = 100_000
+"""Upper bound of ``rl_max_steps`` (train_rl.py's ``max_episode_steps`` has the same)."""
 
 
 @dataclass
@@ -73,7 +80,7 @@ class EvalConfig:
     trials: int = 200
     """Trials (episodes) per method and task."""
     seed: int = 1000
-    """Root seed of the trials (distinct from the training seeds); see ``task_seeds``."""
+    """Root seed of the trials (distinct from the training seeds; 0 .. 2**32 - 1); see ``task_seeds``."""
     fit_run: str = "runs/default"
     """fit_risk.py output folder (model.pt) of the learned r_k: by default the main job's
     (``python training/fit_risk.py``: six elements + the interaction element);
@@ -102,6 +109,9 @@ class EvalConfig:
             raise C.ConfigError(f"rl_max_steps must be >= 1, got {self.rl_max_steps}")
         if self.workers < 0:
             raise C.ConfigError(f"workers must be >= 0 (0 = cores), got {self.workers}")
+        for k, hi in (("trials", MAX_TRIALS), ("rl_max_steps", MAX_EPISODE_STEPS), ("workers", MAX_WORKERS)):
+            C.check_at_most(getattr(self, k), hi, k)
+        C.check_seed(self.seed)
         if self.backend not in BACKENDS:
             raise C.ConfigError(f"backend must be one of {list(BACKENDS)}, got {self.backend!r}")
         if self.address is not None and self.backend != "ray":
@@ -269,17 +279,34 @@ def task_seeds(scene, task: str, seed: int, n: int) -> list[int]:
 
 def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, readme: bool = False,
          readme_cmd: str = "python training/evaluate.py") -> Path:
+    """Evaluate every method on every task; returns the output folder.
+
+    Raises
+    ------
+    ValueError
+        A missing fit_run (before anything is written) or RL run, FolderLockedError (another
+        job holds the folder; nothing written), OutDirError (a folder or file that cannot be
+        written: one line naming it).
+    """
     import envs
     from risk.learned import LearnedRisk
 
-    out_dir = atomic.prepare_out(Path(out) if out is not None else resolve(f"runs/{cfg.name}"))
-    (out_dir / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
-    scene = envs.Scene(envs.load_config(resolve(cfg.scene)))
-    model_file = resolve(cfg.fit_run) / "model.pt"
-    if not model_file.is_file():
-        raise ValueError(f"fit_run {cfg.fit_run!r} has no model.pt: run python training/fit_risk.py "
-                         "(it writes runs/default, the default fit_run), or set fit_run")
-    model = LearnedRisk.load(model_file)
+    with lock.hold(Path(out) if out is not None else resolve(f"runs/{cfg.name}")) as out_dir, \
+            atomic.write_errors(out_dir):
+        # What the run needs is checked before it writes (a folder this run made is removed then).
+        scene = envs.Scene(envs.load_config(resolve(cfg.scene)))
+        model_file = resolve(cfg.fit_run) / "model.pt"
+        if not model_file.is_file():
+            raise ValueError(f"fit_run {cfg.fit_run!r} has no model.pt: run python training/fit_risk.py "
+                             "(it writes runs/default, the default fit_run), or set fit_run")
+        model = LearnedRisk.load(model_file)
+        (out_dir / FINISHED).unlink(missing_ok=True)  # an earlier run's finish mark: unfinished until ours
+        atomic.write_text(out_dir / "config.yaml", yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
+        return _evaluate(cfg, out_dir, scene, model, progress, readme, readme_cmd)
+
+
+def _evaluate(cfg: EvalConfig, out_dir: Path, scene, model, progress: bool, readme: bool, readme_cmd: str) -> Path:
+    """:func:`main` in a held ``out_dir``; :data:`FINISHED` last."""
     start = scene.start_cell
     results: dict = {"tasks": {}, "config": C.to_dict(cfg)}
     for task in cfg.tasks:
@@ -305,13 +332,13 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
                 d["plan_seconds"] = secs
             task_res[method] = d
         results["tasks"][task] = task_res
-    atomic.write_text(out_dir / "results.json", json.dumps(results, indent=2))
     table = markdown(results)
     atomic.write_text(out_dir / "results.md", table)
     from training import figures
 
     figures.eval_paths(out_dir / "paths.png", scene, results)
     figures.eval_failures(out_dir / "failures.png", scene, results)
+    atomic.write_text(out_dir / FINISHED, json.dumps(results, indent=2))  # last in the folder: marks it finished
     if readme:
         update_readme(resolve("README.md"), table, cmd=readme_cmd)
         fig = resolve(README_FIGURE)

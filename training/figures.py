@@ -17,11 +17,13 @@ __all__ = ["reliability", "curves", "viewpoints", "eval_paths", "eval_failures",
 
 
 def _save(fig, path: Path) -> None:
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    tmp.replace(path)
+    """Save and close ``fig`` atomically (``.<stem>.tmp.png``, then renamed); a failed write
+    leaves no temporary file and raises OutDirError naming ``path``."""
+    try:
+        with atomic.replacing(path) as tmp:
+            fig.savefig(tmp, dpi=120, bbox_inches="tight")
+    finally:
+        plt.close(fig)
 
 
 def reliability(path: Path, paths: dict[int, dict]) -> None:
@@ -90,7 +92,7 @@ def viewpoints(out_dir: Path, model, trials, plans: dict) -> None:
     vp = [(pid, p) for pid, p in plans.items() if str(p["family"]).startswith("viewpoint:")]
     texts = []
     if not vp:
-        (Path(out_dir) / "viewpoints.txt").write_text("no viewpoint paths in this collection\n")
+        atomic.write_text(Path(out_dir) / "viewpoints.txt", "no viewpoint paths in this collection\n")
         return
     fig, axes = plt.subplots(len(vp), 1, figsize=(8, 3.2 * len(vp)), squeeze=False)
     for ax, (pid, p) in zip(axes[:, 0], vp):

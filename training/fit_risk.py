@@ -5,7 +5,10 @@ by the paper's likelihood, and evaluates calibration on held-out paths against t
 hand-set default curves and an additive-risk model fitted on the same data. Writes to
 ``runs/<name>/`` (or ``--out DIR``): ``model.pt``, ``metrics.json``, ``config.yaml``,
 ``reliability.png``, ``curves.png``, ``viewpoints.png``, ``viewpoints.txt``, and the per-epoch
-losses of both fitted models (``history.json``, ``loss.png``).
+losses of both fitted models (``history.json``, ``loss.png``). ``metrics.json`` is written
+last: a folder without it is unfinished (an earlier run's is removed before anything else is
+written). The output folder is held (:mod:`training.lock`) for the whole run, and the trial
+folder while trials are collected: a second run on either fails at once, naming the first.
 """
 
 from __future__ import annotations
@@ -25,16 +28,29 @@ import yaml
 import risk
 from risk.features import STOP
 from risk.learned import TrialBatch, fit_learned_risk
-from training import atomic
+from training import atomic, lock
 from training import config as C
-from training.collect_trials import CollectConfig, collect, executor, resolve
+from training.collect_trials import (
+    CollectConfig,
+    check_scene,
+    collect_into,
+    executor,
+    hold_folder,
+    resolve,
+)
 from training.executor import ExecutorError, add_arguments
 from training.log import LOGGER, add_quiet, quiet_requested, setup
 from training.metrics import brier, ece, per_path
 from training.shards import Trials, load_trials
 
 __all__ = ["ModelConfig", "FitConfig", "main", "DEFAULT_CAUSES", "load_plans", "split_trials", "trial_batch",
-           "input_rows"]
+           "input_rows", "METRICS"]
+
+METRICS = "metrics.json"
+"""The file the job writes last: a run folder without it is unfinished."""
+MAX_HIDDEN, MAX_LR, MAX_EPOCHS, MAX_BATCH = 1024, 1.0, 100_000, 10_000_000
+"""Upper bounds of the model settings (the configs use 16, 0.02, 300 and 4096): a width whose
+heads would not fit in memory, a step size that can only diverge, a run of days."""
 
 # Which elements a failure reason points to (the cause-specific likelihood term). A reason
 # not listed here (e.g. "stuck") is treated as "any element" (the paper's generic term).
@@ -87,8 +103,13 @@ class ModelConfig:
         for k in ("hidden", "max_epochs", "patience", "batch_size"):
             if getattr(self, k) < 1:
                 raise C.ConfigError(f"model.{k} must be >= 1, got {getattr(self, k)}")
+        for k, hi in (("hidden", MAX_HIDDEN), ("max_epochs", MAX_EPOCHS), ("patience", MAX_EPOCHS),
+                      ("batch_size", MAX_BATCH)):
+            C.check_at_most(getattr(self, k), hi, f"model.{k}")
         if self.lr <= 0:
             raise C.ConfigError(f"model.lr must be positive, got {self.lr}")
+        if self.lr > MAX_LR:
+            raise C.ConfigError(f"model.lr must be at most {MAX_LR} (Adam's step size), got {C.short_repr(self.lr)}")
 
 
 @dataclass
@@ -98,7 +119,7 @@ class FitConfig:
     name: str = "default"
     """Run name: outputs go to runs/<name>/ unless --out is given."""
     seed: int = 0
-    """Seeds the train/validation split and the model."""
+    """Seeds the train/validation split and the model (0 .. 2**32 - 1)."""
     collect: CollectConfig = field(default_factory=CollectConfig)
     """Trial collection (training.collect_trials.CollectConfig)."""
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -107,13 +128,14 @@ class FitConfig:
     """Failure reason -> elements it points to (others: any element)."""
 
     def validate(self) -> None:
+        C.check_seed(self.seed)  # numpy's split and torch.manual_seed
         if not isinstance(self.causes, dict):
             raise C.ConfigError("causes must map failure reasons to lists of element names")
         known = self.feature_names
         for reason, els in self.causes.items():
             bad = [e for e in els if e not in known]
             if bad or not els:
-                raise C.ConfigError(f"causes.{reason}: unknown or empty elements {bad}; known: {known}"
+                raise C.ConfigError(f"causes.{reason}: unknown or empty elements {C.short_repr(bad)}; known: {known}"
                                     + (" (stop: set model.stop)" if "stop" in bad else ""))
 
     @property
@@ -184,16 +206,36 @@ def _default_curve_risk(batch: TrialBatch) -> np.ndarray:
 
 
 def main(cfg: FitConfig, out: str | Path | None = None, progress: bool = True) -> Path:
-    """Run the whole job; returns the output folder."""
+    """Run the whole job; returns the output folder.
+
+    Nothing is written before both folders are held: the output folder (``--out``, lock
+    :data:`training.lock.JOB_LOCK`) for the whole run, the trial folder (``collect.out``, its
+    ``.collect.lock``) while trials are collected. They may be one folder, or nested.
+
+    Raises
+    ------
+    ValueError
+        ConfigError (a bad scene), FolderLockedError (another run holds a folder; nothing
+        written), OutDirError (a folder or file that cannot be written: one line naming it),
+        ShardError (a trial folder of another collection).
+    """
     t0 = time.perf_counter()
     cc = cfg.collect
+    check_scene(cc.scene, cc.physics)  # also a config built without C.load
     # The trial pool first: a Ray cluster that cannot be reached fails before anything is written.
     pool = executor(cc.scene, cc.workers, cc.physics, cc.backend, cc.address)
-    with pool:
-        out_dir = atomic.prepare_out(Path(out) if out is not None else resolve(f"runs/{cfg.name}"))
-        (out_dir / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
-        trial_dir = collect(cc, resume=True, progress=progress, pool=pool)
-    t_collect = time.perf_counter() - t0
+    out_path = Path(out) if out is not None else resolve(f"runs/{cfg.name}")
+    with pool, lock.hold(out_path) as out_dir, atomic.write_errors(out_dir):
+        with hold_folder(cc) as trial_dir:
+            (out_dir / METRICS).unlink(missing_ok=True)  # an earlier run's finish mark: unfinished until ours
+            atomic.write_text(out_dir / "config.yaml", yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
+            collect_into(trial_dir, cc, pool, resume=True, progress=progress)
+        pool.close()  # the fit needs no simulator workers (a second close is a no-op)
+        return _fit(cfg, out_dir, trial_dir, t0, time.perf_counter() - t0)
+
+
+def _fit(cfg: FitConfig, out_dir: Path, trial_dir: Path, t0: float, t_collect: float) -> Path:
+    """Fit, evaluate and write the outputs of a held ``out_dir``; ``METRICS`` last."""
     trials, metas = load_trials(trial_dir)
     plans = load_plans(trial_dir)
 
@@ -263,7 +305,7 @@ def main(cfg: FitConfig, out: str | Path | None = None, progress: bool = True) -
     figures.curves(out_dir / "curves.png", fit.model, train_b)
     figures.viewpoints(out_dir, fit.model, trials, plans)
     metrics["seconds"]["total"] = time.perf_counter() - t0
-    atomic.write_text(out_dir / "metrics.json", json.dumps(metrics, indent=2))
+    atomic.write_text(out_dir / METRICS, json.dumps(metrics, indent=2))  # last: marks the run finished
     return out_dir
 
 
@@ -296,6 +338,6 @@ if __name__ == "__main__":
         d = main(cfg, out, progress=not quiet)
     except (ValueError, ExecutorError) as e:  # ConfigError, ShardError, bad inputs, an unreachable cluster
         sys.exit(f"error: {e}")
-    m = json.loads((d / "metrics.json").read_text())
+    m = json.loads((d / METRICS).read_text())
     print(json.dumps({k: m[k] for k in ("ece", "brier", "brier_default_curves", "brier_additive", "trials", "seconds")}))
     LOGGER.info("wrote %s", d)

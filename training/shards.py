@@ -10,14 +10,18 @@ Arrays in a shard (T trials, N = total states):
 ``reason`` (T,) str ("" on success), ``length`` (T,) states per path, ``cells`` (N, dim),
 ``features`` (N, 6), and ``meta`` (a JSON string: config hash, code version, and what ties
 the shard to its place in the plan: ``shard`` its index, ``jobs`` its job ids, ``plan_hash``
-the hash of the folder's ``plan.json``).
+the hash of the folder's ``plan.json``). :func:`read_shard` checks every array's dtype, shape
+and range (integers; ``fail`` in -1..length-1; a reason of :data:`envs.FAILURE_REASONS` for
+each failure and none for a success; cells non-negative; features finite, one column per
+:data:`risk.FEATURE_NAMES`) and names the shard and the field of the first that is not.
 
 A collection folder holds ``plan.json`` (written by :mod:`training.collect_trials`): the
 paths, their trial counts and the config, from which the jobs of every shard follow (job
 ``j`` is the j-th (path, trial) pair of the plan, shard ``s`` holds jobs
 ``[s * shard_trials, (s + 1) * shard_trials)``). :class:`ShardPlan` checks each shard
-against it, so a copied, renamed, extra or foreign shard is refused by name, and no trial is
-ever counted twice.
+against it (its jobs, and each trial's cells against its path's), so a copied, renamed,
+extra or foreign shard is refused by name, and no trial is ever counted twice;
+:func:`load_trials` also refuses a folder that lacks a planned shard.
 
 A shard being written is ``.shard_NNNNN.npz.<pid>.tmp``: unique to its writer, removed by it
 on failure, and by a later collector only once that pid is dead (:func:`stale_temps`).
@@ -29,7 +33,8 @@ import hashlib
 import json
 import os
 import re
-from dataclasses import dataclass
+import reprlib
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +49,8 @@ PLAN_FILE = "plan.json"
 _SHARD_RE = re.compile(r"shard_(\d{5})\.npz")
 _TMP_RE = re.compile(r"\.shard_\d+\.npz\.(\d+)\.tmp")
 _PLAN_KEYS = ("shard", "jobs", "plan_hash")
+_short = reprlib.Repr()
+_short.maxstring = _short.maxother = 40
 
 
 class ShardError(ValueError):
@@ -75,24 +82,68 @@ def plan_hash(plan: dict) -> str:
     return hashlib.sha256(json.dumps(plan, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
 
 
+def _is_count(x) -> bool:
+    """An int >= 0 (a bool is not one)."""
+    return type(x) is int and x >= 0
+
+
+def _check_plan(plan) -> tuple[int, int, list[dict]]:
+    """``(seed, shard_trials, paths)`` of a plan, every field type- and range-checked;
+    ShardError naming the first bad one."""
+
+    def bad(where: str, want: str, got) -> ShardError:
+        return ShardError(f"plan is corrupt: {where} must be {want}, got {_short.repr(got)}")
+
+    if not isinstance(plan, dict):
+        raise bad("the plan", "a JSON object", plan)
+    config = plan.get("config")
+    if not isinstance(config, dict):
+        raise bad("config", "an object", config)
+    seed, size = config.get("seed"), config.get("shard_trials")
+    if not _is_count(seed):
+        raise bad("config.seed", "an int >= 0", seed)
+    if not _is_count(size) or size < 1:
+        raise bad("config.shard_trials", "an int >= 1", size)
+    paths = plan.get("paths")
+    if not isinstance(paths, list):
+        raise bad("paths", "a list", paths)
+    seen: set[int] = set()
+    for i, p in enumerate(paths):
+        if not isinstance(p, dict):
+            raise bad(f"paths[{i}]", "an object", p)
+        pid, trials, cells = p.get("path_id"), p.get("trials"), p.get("cells")
+        if not _is_count(pid) or pid in seen:
+            raise bad(f"paths[{i}].path_id", "an int >= 0 that no other path has", pid)
+        seen.add(pid)
+        if not _is_count(trials):
+            raise bad(f"paths[{i}].trials", "an int >= 0", trials)
+        ok = isinstance(cells, list) and cells and all(isinstance(c, list) and c for c in cells)
+        if not ok or len({len(c) for c in cells}) != 1 or not all(_is_count(x) for c in cells for x in c):
+            raise bad(f"paths[{i}].cells", "a non-empty list of cells (lists of ints >= 0, one length)", cells)
+    return seed, size, paths
+
+
 @dataclass(frozen=True)
 class ShardPlan:
-    """The shards a plan calls for: per shard, its jobs as (job id, path id, trial k, seed) rows."""
+    """The shards a plan calls for: per shard, its jobs as (job id, path id, trial k, seed) rows;
+    ``cells`` the planned cells of each path id."""
 
     hash: str
     shards: tuple[np.ndarray, ...]
+    cells: dict[int, np.ndarray] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def from_plan(cls, plan: dict) -> ShardPlan:
-        """From the content of ``plan.json`` (config ``seed`` and ``shard_trials``, ``paths``)."""
-        try:
-            seed, size = int(plan["config"]["seed"]), int(plan["config"]["shard_trials"])
-            pairs = [(int(p["path_id"]), k) for p in plan["paths"] for k in range(int(p["trials"]))]
-        except (KeyError, TypeError, ValueError) as e:
-            raise ShardError(f"plan is corrupt: {type(e).__name__}: {e}") from None
+        """From the content of ``plan.json``: ``config.seed`` (an int >= 0),
+        ``config.shard_trials`` (an int >= 1) and ``paths``, each with a distinct ``path_id``
+        (int >= 0), ``trials`` (int >= 0) and ``cells`` (a non-empty list of cells of one
+        dimension, ints >= 0). Raises :class:`ShardError` naming the first bad field."""
+        seed, size, paths = _check_plan(plan)
+        pairs = [(p["path_id"], k) for p in paths for k in range(p["trials"])]
         jobs = np.array([(j, pid, k, trial_seed(seed, pid, k)) for j, (pid, k) in enumerate(pairs)],
                         dtype=np.int64).reshape(-1, 4)
-        return cls(plan_hash(plan), tuple(jobs[lo : lo + size] for lo in range(0, len(jobs), size)))
+        cells = {p["path_id"]: np.asarray(p["cells"], dtype=np.int64) for p in paths}
+        return cls(plan_hash(plan), tuple(jobs[lo : lo + size] for lo in range(0, len(jobs), size)), cells)
 
     @classmethod
     def load(cls, folder: Path) -> ShardPlan | None:
@@ -153,6 +204,13 @@ class ShardPlan:
         if got is None or not np.array_equal(got, want[:, [0, 1, 3]].T):
             raise ShardError(f"shard {path} holds other trials than the planned jobs {_span(want[:, 0])} "
                              f"(job id, path id, seed) of shard {index}; {fix}")
+        o = trials.offsets
+        for t, pid in enumerate(trials.path_id.tolist()):
+            planned, flown = self.cells.get(pid), trials.cells[o[t] : o[t + 1]]
+            if planned is not None and (flown.shape != planned.shape or not np.array_equal(flown, planned)):
+                raise ShardError(f"shard {path} is corrupt: cells of trial {t} (job {int(trials.job[t])}, "
+                                 f"{len(flown)} states) are not the {len(planned)} cells of path {pid} in "
+                                 f"{PLAN_FILE}; {fix}")
         return index
 
 
@@ -275,7 +333,8 @@ def write_shard(path: Path, trials: Trials, meta: dict) -> None:
 
 
 def read_shard(path: Path) -> tuple[Trials, dict]:
-    """Read one shard, checking its structure; raises :class:`ShardError` naming the file."""
+    """Read one shard, checking every array (see the module docstring); raises
+    :class:`ShardError` naming the file and the field."""
     path = Path(path)
     if not path.is_file():
         raise ShardError(f"shard {path} is missing")
@@ -287,23 +346,74 @@ def read_shard(path: Path) -> tuple[Trials, dict]:
             )
     except Exception as e:  # noqa: BLE001 - zip/JSON/key errors all mean a corrupt file
         raise ShardError(f"shard {path} is corrupt: {type(e).__name__}: {e}") from None
-    n = len(t.job)
-    if not all(len(a) == n for a in (t.path_id, t.seed, t.fail, t.reason, t.length)):
-        raise ShardError(f"shard {path} is corrupt: per-trial arrays differ in length")
-    if t.length.sum() != len(t.features) or len(t.cells) != len(t.features):
-        raise ShardError(f"shard {path} is corrupt: state arrays do not match the path lengths")
-    if np.any(t.fail >= t.length):
-        raise ShardError(f"shard {path} is corrupt: a failing state index exceeds its path")
+    if not isinstance(meta, dict):
+        raise ShardError(f"shard {path} is corrupt: meta must be a JSON object, got {type(meta).__name__}")
+    _check_arrays(path, t)
     return t, meta
 
 
-def load_trials(shard_dir: Path, expect: dict | None = None) -> tuple[Trials, list[dict]]:
+def _check_arrays(path: Path, t: Trials) -> None:
+    """Dtype, shape and range of every array of a shard: what a fit would otherwise count
+    wrongly (``fail=-7`` as a success) or fail on far from the file (a numpy traceback)."""
+    from envs.failure import FAILURE_REASONS  # training may import envs; lazily, it loads the simulator
+    from risk.features import FEATURE_NAMES
+
+    bad = f"shard {path} is corrupt"
+    for name in ("job", "path_id", "seed", "fail", "length"):
+        a = getattr(t, name)
+        if a.ndim != 1 or a.dtype.kind != "i":
+            raise ShardError(f"{bad}: {name} must be a 1-D integer array, got {a.dtype} of shape {a.shape}")
+    if t.reason.ndim != 1 or t.reason.dtype.kind != "U":
+        raise ShardError(f"{bad}: reason must be a 1-D str array, got {t.reason.dtype} of shape {t.reason.shape}")
+    n = len(t.job)
+    if not all(len(a) == n for a in (t.path_id, t.seed, t.fail, t.reason, t.length)):
+        raise ShardError(f"{bad}: per-trial arrays differ in length")
+    for name in ("job", "path_id", "seed"):
+        a = getattr(t, name)
+        if n and a.min() < 0:
+            raise ShardError(f"{bad}: {name} of trial {int(np.argmin(a))} is {int(a.min())}, must be >= 0")
+    if n and t.length.min() < 1:
+        i = int(np.argmin(t.length))
+        raise ShardError(f"{bad}: length of trial {i} is {int(t.length[i])}, a path has at least 1 state")
+    out = np.flatnonzero((t.fail < -1) | (t.fail >= t.length))
+    if len(out):
+        i = int(out[0])
+        raise ShardError(f"{bad}: fail of trial {i} is {int(t.fail[i])}, outside -1..{int(t.length[i]) - 1} "
+                         f"(-1 for a success, else the index of the failing state of its {int(t.length[i])})")
+    for i, (j, r) in enumerate(zip(t.fail.tolist(), t.reason.tolist())):
+        if j == -1 and r != "":
+            raise ShardError(f"{bad}: reason of trial {i} is {r!r}, but the trial succeeded (fail = -1)")
+        if j >= 0 and r not in FAILURE_REASONS:
+            raise ShardError(f"{bad}: reason of trial {i} is {_short.repr(r)}, not one of {FAILURE_REASONS}")
+    if t.cells.ndim != 2 or t.cells.dtype.kind != "i" or t.cells.shape[1] < 1:
+        raise ShardError(f"{bad}: cells must be a 2-D integer array (states x grid dimensions), got "
+                         f"{t.cells.dtype} of shape {t.cells.shape}")
+    k = len(FEATURE_NAMES)
+    if t.features.ndim != 2 or t.features.dtype.kind != "f" or t.features.shape[1] != k:
+        raise ShardError(f"{bad}: features must be a 2-D float array of {k} columns ({', '.join(FEATURE_NAMES)}), "
+                         f"got {t.features.dtype} of shape {t.features.shape}")
+    if t.length.sum() != len(t.features) or len(t.cells) != len(t.features):
+        raise ShardError(f"{bad}: state arrays do not match the path lengths (cells {len(t.cells)} and features "
+                         f"{len(t.features)} rows, lengths sum to {int(t.length.sum())})")
+    if len(t.cells) and t.cells.min() < 0:
+        raise ShardError(f"{bad}: cells hold a negative index ({int(t.cells.min())}) in row "
+                         f"{int(np.argmin(t.cells.min(axis=1)))}")
+    finite = np.isfinite(t.features).all(axis=1)
+    if not finite.all():
+        raise ShardError(f"{bad}: features hold NaN or inf in row {int(np.argmin(finite))}")
+
+
+def load_trials(shard_dir: Path, expect: dict | None = None, *, allow_partial: bool = False
+                ) -> tuple[Trials, list[dict]]:
     """All shards of a directory; ``expect`` keys (e.g. config_hash) must match each shard's meta.
 
-    In a collection folder (one with ``plan.json``) every shard is checked against the plan
-    (:meth:`ShardPlan.check`): a duplicate, misplaced, foreign or unplanned shard raises
-    :class:`ShardError` naming it. In any folder, a job id held by two shards raises too, so
-    no trial is counted twice. Shards are returned in file-name order.
+    In a collection folder (one with ``plan.json``) every planned shard must be there: a
+    missing one raises :class:`ShardError` naming it (finish the collection with
+    ``--resume``), unless ``allow_partial=True``, which loads the shards that are there. Every
+    shard is checked against the plan (:meth:`ShardPlan.check`): a duplicate, misplaced,
+    foreign or unplanned shard raises :class:`ShardError` naming it. A folder without a plan
+    cannot be checked for completeness. In any folder, a job id held by two shards raises
+    too, so no trial is counted twice. Shards are returned in file-name order.
     """
     shard_dir = Path(shard_dir)
     files = sorted(shard_dir.glob("shard_*.npz"))
@@ -329,6 +439,14 @@ def load_trials(shard_dir: Path, expect: dict | None = None) -> tuple[Trials, li
         check_unique(f, t.job, owner)
         parts.append(t)
         metas.append(meta)
+    if plan is not None and not allow_partial:  # after the shards' own checks, whose errors are more specific
+        have = {f.name for f in files}
+        missing = [shard_name(i) for i in range(len(plan)) if shard_name(i) not in have]
+        if missing:
+            names = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+            raise ShardError(f"{shard_dir} is incomplete: {len(missing)} of its {len(plan)} planned shards are "
+                             f"missing ({names}); finish the collection with --resume, or load the rest with "
+                             "load_trials(..., allow_partial=True)")
     return Trials.concat(parts), metas
 
 

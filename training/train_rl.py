@@ -10,6 +10,9 @@ too when tensorboard is installed), a progress bar, and the learning curve
 (true success rate and progress towards the goal of the training episodes) in
 ``learning_curve.json`` and ``learning_curve.png``.
 Training uses progress shaping annealed to zero (:class:`GoalShaping`).
+``train.json`` is written last: a folder without it is unfinished (an earlier run's is removed
+before anything else is written). The output folder is held (:mod:`training.lock`) for the
+whole run: a second run on it fails at once, naming the first.
 """
 
 from __future__ import annotations
@@ -17,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -28,7 +30,7 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
-from training import atomic
+from training import atomic, lock
 from training import config as C
 from training.collect_trials import resolve
 from training.log import LOGGER, add_quiet, quiet_requested, setup
@@ -40,6 +42,13 @@ __all__ = ["RLConfig", "TaskWrapper", "GoalShaping", "geodesic_distance", "shapi
 ALGOS = ("ppo", "dqn")
 DQN_TRAIN_FREQ = 4
 """DQN: env steps per env between gradient updates (SB3's default, passed explicitly)."""
+FINISHED = "train.json"
+"""The file the job writes last: a run folder without it is unfinished."""
+MAX_TIMESTEPS, MAX_ENVS, MAX_STEPS, MAX_ROLLOUT, MAX_LR = 10**9, 256, 100_000, 2**22, 1.0
+"""Upper bounds of the RL settings (configs/rl.yaml: 100,000 steps, 2 envs, 256 steps per env,
+batches of 128, 40 steps per episode, rate 3e-4): ``MAX_ROLLOUT`` bounds PPO's rollout buffer
+(``n_steps * n_envs`` observations) and the batch size, ``MAX_STEPS`` the episode length and
+``n_steps``, ``MAX_ENVS`` the env processes, ``MAX_TIMESTEPS`` the run and the checkpoint spacing."""
 
 
 @dataclass
@@ -97,8 +106,14 @@ class RLConfig:
         if self.algo == "ppo" and self.n_steps * self.n_envs < 2:
             raise C.ConfigError(f"n_steps * n_envs must be > 1 for PPO, got n_steps={self.n_steps} "
                                 f"and n_envs={self.n_envs}")
+        for k, hi in (("total_timesteps", MAX_TIMESTEPS), ("n_envs", MAX_ENVS), ("max_episode_steps", MAX_STEPS),
+                      ("n_steps", MAX_STEPS), ("batch_size", MAX_ROLLOUT), ("checkpoint_every", MAX_TIMESTEPS)):
+            C.check_at_most(getattr(self, k), hi, k)
+        C.check_at_most(self.n_steps * self.n_envs, MAX_ROLLOUT, "n_steps * n_envs (PPO's rollout buffer)")
         if not self.learning_rate > 0:
             raise C.ConfigError(f"learning_rate must be > 0, got {self.learning_rate}")
+        if self.learning_rate > MAX_LR:
+            raise C.ConfigError(f"learning_rate must be at most {MAX_LR}, got {C.short_repr(self.learning_rate)}")
         if not 0 < self.gamma <= 1:
             raise C.ConfigError(f"gamma must be in (0, 1], got {self.gamma}")
         if self.checkpoint_every < 0:
@@ -241,11 +256,12 @@ class GoalShaping(gym.Wrapper):
 
 
 def task_goals(scene, tasks: list[str], rng: np.random.Generator, n_random: int = 20) -> list[tuple[int, ...]]:
-    """Goal cells of the task names (viewpoints by name; "random": free cells)."""
+    """Goal cells of the task names (viewpoints by name; "random": free cells other than the
+    start, where an episode cannot begin: the env refuses a start at its goal)."""
     goals = []
     for t in tasks:
         if t == "random":
-            free = np.argwhere(scene.grid.viable)
+            free = [c for c in np.argwhere(scene.grid.viable) if tuple(int(v) for v in c) != tuple(scene.start_cell)]
             goals += [tuple(int(v) for v in free[i]) for i in rng.choice(len(free), n_random, replace=False)]
         elif t in scene.viewpoint_cells:
             goals.append(tuple(scene.viewpoint_cells[t]))
@@ -426,16 +442,24 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False, pro
     ------
     ValueError
         ConfigError for a bad setting or a resume that cannot continue, OutDirError
-        (``cannot write --out X: why``) for an output folder that cannot be written.
+        (``cannot write --out X: why``, ``cannot write FILE: No space left on device``) for
+        an output folder or file that cannot be written, FolderLockedError when another job
+        holds the folder (nothing is written then).
     """
+    cfg.validate()  # also a config built without C.load
+    with lock.hold(Path(out) if out is not None else resolve(f"runs/{cfg.name}")) as out_dir, \
+            atomic.write_errors(out_dir):
+        return _train(cfg, out_dir, resume, progress)
+
+
+def _train(cfg: RLConfig, out_dir: Path, resume: bool, progress: bool) -> Path:
+    """:func:`main` in a held ``out_dir``; :data:`FINISHED` last."""
     from stable_baselines3 import DQN, PPO
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.utils import set_random_seed
 
     import envs
 
-    cfg.validate()  # also a config built without C.load
-    out_dir = atomic.prepare_out(Path(out) if out is not None else resolve(f"runs/{cfg.name}"))
     found = checkpoints(out_dir / "checkpoints", cfg.algo) if resume else []
     if found and (out_dir / "config.yaml").exists():
         # Training for longer is a resume; anything else changed is another run.
@@ -446,7 +470,8 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False, pro
         changed = sorted(k for k in set(before) | set(now) if k != "total_timesteps" and before.get(k) != now.get(k))
         if changed:
             raise C.ConfigError(f"--resume: {out_dir / 'config.yaml'} differs in {changed}; use another --out")
-    (out_dir / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
+    (out_dir / FINISHED).unlink(missing_ok=True)  # an earlier run's finish mark: unfinished until ours
+    atomic.write_text(out_dir / "config.yaml", yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
     scene_path = str(resolve(cfg.scene))
     scene = envs.Scene(envs.load_config(scene_path))
     goals = task_goals(scene, cfg.tasks, np.random.default_rng(cfg.seed))
@@ -483,20 +508,19 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False, pro
     finally:
         venv.close()
     seconds = time.perf_counter() - t0
-    tmp = out_dir / "model.tmp.zip"
-    model.save(tmp)
-    os.replace(tmp, out_dir / "model.zip")
+    with atomic.replacing(out_dir / "model.zip") as tmp:  # .model.tmp.zip, renamed when saved
+        model.save(tmp)
     info = {"algo": cfg.algo, "total_timesteps": cfg.total_timesteps, "env_steps": int(model.num_timesteps),
             "train_seconds": seconds,
             "resumed_from_steps": done,
             "goals": [list(g) for g in goals]}
-    (out_dir / "train.json").write_text(json.dumps(info, indent=2))
     if curve:
         from training import figures
 
         steps = np.linspace(0, cfg.total_timesteps, 200)
         figures.learning_curve(out_dir / "learning_curve.png", curve, cfg,
                                schedule=[(s, shaping_coef(cfg, s)) for s in steps])
+    atomic.write_text(out_dir / FINISHED, json.dumps(info, indent=2))  # last: marks the run finished
     return out_dir
 
 
