@@ -9,6 +9,9 @@ Keys:
 - ``collect_trials_per_s``: the first ``--collect-jobs`` jobs of the main job's plan
   (``configs/fit_risk.yaml``: the paths and seeds ``python training/fit_risk.py`` flies, in
   its order), flown on one core in this process.
+- ``collect_sim_time_s``, ``collect_realtime_factor``: their mean simulated time [s] per
+  trial, and simulated seconds per wall second (what a physics change that makes trials
+  longer or shorter does to ``collect_trials_per_s`` without costing more per step).
 - ``engine_share``: the share of those trials' wall time spent inside
   ``pybullet.stepSimulation``, measured in the same flights (two ``perf_counter`` calls
   around each step; their cost, well under 1 us a step, counts as outside the engine).
@@ -92,18 +95,20 @@ def engine_clock():
         envs.sim.p = saved
 
 
-def collect_speed(n: int) -> tuple[float, float]:
-    """``collect_trials_per_s`` and ``engine_share`` of the first ``n`` collection jobs."""
+def collect_speed(n: int) -> tuple[float, float, float]:
+    """``collect_trials_per_s``, ``engine_share`` and the mean simulated time [s] per trial
+    of the first ``n`` collection jobs."""
     scene, jobs = collect_jobs(n)
     runner = TrialRunner(scene)
     runner.fly_path(*jobs[0])  # warm-up
+    sim_time = 0.0
     with engine_clock() as spent:
         t0 = time.perf_counter()
         for cells, seed in jobs:
-            runner.fly_path(cells, seed)
+            sim_time += runner.fly_path(cells, seed).sim_time
         wall = time.perf_counter() - t0
     runner.close()
-    return len(jobs) / wall, spent[0] / wall
+    return len(jobs) / wall, spent[0] / wall, sim_time / len(jobs)
 
 
 def main(trials: int = 20, env_steps: int = 60, collect: int = 200) -> dict:
@@ -129,8 +134,9 @@ def main(trials: int = 20, env_steps: int = 60, collect: int = 200) -> dict:
         "mean_trial_sim_time_s": round(sim_time / trials, 2),
     }
     if collect:
-        rate, share = collect_speed(collect)
-        out |= {"collect_trials_per_s": round(rate, 3), "engine_share": round(share, 3), "collect_jobs": collect}
+        rate, share, per_trial = collect_speed(collect)
+        out |= {"collect_trials_per_s": round(rate, 3), "engine_share": round(share, 3), "collect_jobs": collect,
+                "collect_sim_time_s": round(per_trial, 2), "collect_realtime_factor": round(rate * per_trial, 2)}
     return out
 
 

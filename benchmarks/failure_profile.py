@@ -10,10 +10,11 @@ for the first start cell (in index order) where the whole path is free and match
 scene change moves the paths with it. Last line: JSON with the rates.
 
     python benchmarks/failure_profile.py [--trials 200] [--workers 2] [--viewpoint-trials N]
-        [--physics OVERLAY] [--off turbulence snags ...]
+        [--physics OVERLAY] [--off turbulence wake snags ...] [--detectors loss_of_control ...]
 
 ``--physics`` merges a simulator overlay over the scene file; ``--off`` switches stochastic
-channels off (:data:`CHANNELS`), as ``benchmarks/ablation.py`` does in turn.
+channels off (:data:`CHANNELS`) and ``--detectors`` chooses the failure detectors, as
+``benchmarks/ablation.py`` does in turn.
 """
 
 from __future__ import annotations
@@ -226,22 +227,28 @@ CHANNELS: dict[str, dict[str, object]] = {
     "localisation": {"disturbances.loc_noise_base": 0.0, "disturbances.loc_noise_vis": 0.0,
                      "disturbances.loc_noise_range": 0.0, "disturbances.vel_noise": 0.0,
                      "disturbances.loc_latency": 0.0},
+    "wake": {"wake.fraction": 0.0},
     "snags": {"disturbances.snag_rate": 0.0},
     "cable": {"tether.enabled": False},
 }
 """The stochastic channels of the simulator and the settings that switch each off:
-confined-flow turbulence (and the gusts' tug on the cable), localisation noise (camera,
-tether angle, velocity, and the fix's latency), snags, and the cable itself (an untethered UAV)."""
+confined-flow turbulence (and the gusts' tug on the cable), the vehicle's own wake met again
+(envs.wake), localisation noise (camera, tether angle, velocity, and the fix's latency), snags,
+and the cable itself (an untethered UAV)."""
 
 
-def profile_config(physics: str | None = None, off=()) -> StairConfig:
-    """The default scene with the simulator overlay ``physics`` and the channels ``off``."""
+def profile_config(physics: str | None = None, off=(), detectors=None) -> StairConfig:
+    """The default scene with the simulator overlay ``physics``, the channels ``off`` and, if
+    given, the failure detectors ``detectors`` switched on (``failure.detectors``; collisions
+    and ``stuck`` are always on)."""
     unknown = sorted(set(off) - set(CHANNELS))
     if unknown:
         raise ValueError(f"unknown channel(s) {unknown}; channels are {sorted(CHANNELS)}")
     overrides: dict[str, object] = {}
     for ch in off:
         overrides.update(CHANNELS[ch])
+    if detectors is not None:
+        overrides["failure.detectors"] = list(detectors)
     return load_config(overlay=physics, **overrides)
 
 
@@ -255,9 +262,9 @@ def _fly(runner: TrialRunner, jobs: list[tuple[list, int]]) -> list[str | None]:
 
 
 def main(trials: int = 200, workers: int = 2, viewpoint_trials: int | None = None,
-         physics: str | None = None, off=(), quiet: bool = False, only=None) -> dict:
+         physics: str | None = None, off=(), quiet: bool = False, only=None, detectors=None) -> dict:
     """Fly every family (or the families in ``only``) ``trials`` times; rates with CIs."""
-    cfg = profile_config(physics, off)
+    cfg = profile_config(physics, off, detectors)
     r = TrialRunner(cfg)
     ctx = r.scene.feature_context
     fams = families(r.scene)
@@ -308,8 +315,12 @@ if __name__ == "__main__":
     ap.add_argument("--physics", default=None, help="simulator overlay merged over the scene file")
     ap.add_argument("--off", nargs="*", default=(), help=f"channels switched off: {sorted(CHANNELS)}")
     ap.add_argument("--only", nargs="*", default=None, help="families to fly (default all)")
+    ap.add_argument("--detectors", nargs="*", default=None,
+                    help="failure detectors switched on (default the config's; choose from "
+                         "loss_of_control, oscillation, near_collision)")
     a = ap.parse_args()
     try:
-        print(json.dumps(main(a.trials, a.workers, a.viewpoint_trials, a.physics, tuple(a.off), only=a.only)))
+        print(json.dumps(main(a.trials, a.workers, a.viewpoint_trials, a.physics, tuple(a.off), only=a.only,
+                              detectors=a.detectors)))
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None

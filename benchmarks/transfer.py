@@ -65,9 +65,10 @@ from training.shards import PLAN_FILE, ShardPlan, Trials, load_trials
 
 FIT_CONFIG = "configs/fit_risk.yaml"
 CURVES = "configs/risk_curves.yaml"
-TURBULENCE_REASONS = ("collision_wall", "collision_railing", "oscillation")
+TURBULENCE_REASONS = ("collision_wall", "collision_railing", "near_collision", "loss_of_control", "oscillation")
 """Failure reasons the free width joins the cause sets of: gap turbulence pushes the UAV into
-a surface (a collision) or shakes it past the tilt / tracking limits (oscillation)."""
+a surface (a collision or a near-collision abort) or shakes it past its tilt limit (loss of
+control, or a sustained oscillation when that detector is on)."""
 
 
 def parse(argv: list[str] | None = None) -> argparse.Namespace:

@@ -40,7 +40,9 @@ __all__ = [
     "ControllerConfig",
     "TetherConfig",
     "DisturbanceConfig",
+    "WakeConfig",
     "FailureConfig",
+    "SWITCHABLE_DETECTORS",
     "StairConfig",
     "load_config",
     "read_yaml",
@@ -249,7 +251,14 @@ class SimConfig:
     """Time constant [s] with which the setpoint velocity turns onto a new leg (first order; position pulled
     back at the critically damped rate 1/(4 tau)): on the new leg in ~3 tau = 0.3 s, inside one move_time,
     far faster than the position loop (sqrt(kp) = 2.4 rad/s), so a sharp turn asks |dv| / tau = 7-10 m/s^2
-    against the 5.4 the tilt limit gives. Status: design value, not tuned on the failure profile."""
+    against the 5.4 the tilt limit gives, so the setpoint's acceleration is also bounded (next). Status:
+    design value, not tuned on the failure profile."""
+    reference_max_accel: float = 3.0
+    """Bound [m/s^2] on the setpoint's acceleration (the norm of the 3-vector), as an autopilot's trajectory
+    generator bounds it (PX4's MPC_ACC_HOR defaults to 3 m/s^2, ArduPilot's WPNAV_ACCEL to 2.5): the
+    reference is feasible for the vehicle (g tan(max_tilt) = 5.4 m/s^2 leaves 2.4 for rejecting
+    disturbances), so it rounds a sharp corner instead of asking 7-14 m/s^2 of it. Status: design value
+    (plausible 1-5 m/s^2), not tuned on the failure profile."""
 
 
 @dataclass(frozen=True)
@@ -370,15 +379,17 @@ class TetherConfig:
 
 @dataclass(frozen=True)
 class DisturbanceConfig:
-    turbulence_level: float = 3.25
-    """The one global difficulty knob [-]: a factor on every turbulent force and torque (free air, wall, gap,
-    and the gusts' tug on the cable); how gusty the stairwell is (ventilation, stack effect, the UAV's own
-    recirculation). Set once, from ``python benchmarks/knob_sweep.py --levels 1.25 2 3 3.25 3.5 4 --trials
-    60`` (the reference viewpoint paths, seeds 0-59), as the lowest level at which both good paths fail in the
-    range the paper saw for good paths (20-80%): 1.25 -> green 0.08, red 0.12; 2 -> 0.05, 0.18; 3 -> 0.15,
-    0.75; 3.25 -> 0.30, 0.78; 3.5 -> 0.50, 0.85; 4 -> 0.63, 0.95. Every factor's effect is then measured,
-    not set. At 3.25 the free-air std is 0.048 m g (0.48 N), above the 0.005-0.03 estimated for a still
-    stairwell: the paper's failure rates need a gustier stairwell than the base estimates give."""
+    turbulence_level: float = 1.25
+    """The one global difficulty knob [-]: a factor on every ambient turbulent force and torque (free air,
+    wall, gap, and the gusts' tug on the cable; not on the vehicle's own wake, envs/wake.py); how gusty
+    the stairwell is (ventilation, stack effect). Set once, from ``python benchmarks/knob_sweep.py --levels
+    0.75 1 1.25 1.5 1.75 2 2.5 --trials 60`` (the reference viewpoint paths, seeds 0-59), as the lowest level
+    at which both good paths fail in the range the paper saw for good paths (20-80%): 0.75 -> green 0.17,
+    red 0.28; 1 -> 0.07, 0.42; 1.25 -> 0.22, 0.38; 1.5 -> 0.20, 0.48; 1.75 -> 0.25, 0.63; 2 -> 0.32, 0.72;
+    2.5 -> 0.60, 0.77 (docs/simulator.md). Every factor's effect is then measured, not set. At 1.25 the
+    free-air std is 0.019 m g (0.18 N), inside the 0.005-0.03 estimated for a still stairwell: with the
+    vehicle's own wake modelled the stairwell need not be gustier than the base estimates (until issue 27
+    the knob was 3.25, 0.048 m g)."""
     turbulence_base: float = 0.015
     """Turbulent force std in free air [fraction of m g]: 0.15 N (0.18 N at level 1.25), ~1.5% thrust
     unsteadiness plus draughts (a 0.3 m/s gust on 0.15-0.5 N s/m of rotor drag: 0.05-0.15 N). Status: kept
@@ -469,22 +480,88 @@ class DisturbanceConfig:
 
 
 @dataclass(frozen=True)
+class WakeConfig:
+    """The vehicle's own wake (:mod:`envs.wake`): wash shed along the flown trajectory, held by nearby
+    surfaces and met again. ``fraction: 0`` switches the channel off."""
+
+    fraction: float = 0.25
+    """Share [-] of the rotors' induced velocity left in the turbulent wash that lingers where the vehicle
+    passed (the slipstream's own 2 v_i convects away): recirculating outwash next to a surface peaks at
+    ~0.5-0.7 v_i with turbulent fluctuations of a fifth to a half of that (ground-effect flow studies);
+    0.25 v_i = 2.3 m/s in hover. Status: estimate, plausible 0.1-0.5."""
+    air_density: float = 1.2
+    """Air density rho [kg/m^3] at room temperature, sea level. Status: physical."""
+    disc_area: float = 0.048
+    """Rotor disc area A [m^2] of all rotors: four discs of radius 0.062 m (uav.radius's 5-inch props),
+    4 pi 0.062^2. With rho it gives v_h = sqrt(m g / (2 rho A)) = 9.2 m/s in hover. Status: physical (the
+    vehicle's geometry)."""
+    free_decay: float = 0.1
+    """Lifetime [s] of a parcel in free air: the slipstream leaves the rotor's place at v_i ~ 9 m/s (0.03 s
+    for 0.3 m), the slower entrained air around it in ~0.1-0.3 s. Status: estimate, plausible 0.05-0.3 s."""
+    held_decay: float = 1.5
+    """Extra lifetime [s] of a parcel shed against a surface (zero clearance): a recirculation cell the size of
+    the stairwell (1-2 m) turning over at ~1 m/s. Status: estimate, plausible 0.5-3 s."""
+    hold_scale: float = 0.3
+    """Clearance [m] over which a surface holds the wash (lifetime free_decay + held_decay exp(-c / scale)):
+    about the vehicle's size and the width of its wake (0.3 m). Status: estimate, plausible 0.15-0.6 m."""
+    core: float = 0.15
+    """Initial half-width [m] of a parcel (Gaussian std): the rotors' span about the centre, the UAV radius.
+    Status: geometric, plausible 0.1-0.2 m."""
+    spread: float = 0.2
+    """Growth [m/s] of a parcel's width with age (turbulent diffusion at the wash's fluctuation speed, a
+    tenth to a quarter of the 2.3 m/s lingering wash). Status: estimate, plausible 0.1-0.5 m/s."""
+    min_age: float = 0.25
+    """Youngest wash [s] that counts as met again: younger wash is the current slipstream, which the thrust
+    model and the near-surface turbulence terms already carry; one eddy time (turbulence_tau). Status:
+    modelling boundary, plausible 0.1-0.5 s."""
+    shed_interval: float = 0.0417
+    """Time [s] between two parcels, rounded to whole control steps (2 at 48 Hz): 1 cm of flight at 0.25 m/s
+    ... 4 cm at 0.87 m/s, well under a parcel's 0.15 m width. Status: numerical setting."""
+    ring: int = 128
+    """Parcels kept (a fixed ring buffer): 128 x 1/24 s = 5.3 s of wake, 3.3 lifetimes of the longest-lived
+    parcel (1.6 s, weight e^-3.3 = 0.04 when overwritten). Status: numerical setting."""
+
+
+@dataclass(frozen=True)
 class FailureConfig:
+    """Failure detectors. Every failure is an event of the vehicle or the world: a contact, loss of control
+    (tilt past a limit, or a sustained oscillation of the vehicle's own attitude), a near-collision abort,
+    or a state not reached in time (sim.move_timeout). A lag behind the setpoint is never a failure."""
+
     max_tilt: float = 0.7
-    """Attitude past this tilt [rad] (40 deg, 0.2 rad beyond the controller's 0.5 rad limit: the attitude loop
-    has lost track; thrust could hold altitude to 63 deg; status: detector definition, plausible 0.6-1.0)
-    ..."""
-    max_tracking_error: float = 0.35
-    """... or tracking error past this distance [m] from the reference (1.4 cells: more than the 0.15 m grid
-    inflation plus most of a cell, so the UAV has left its planned corridor; status: detector definition,
-    plausible 0.25-0.5 m) ..."""
-    oscillation_time: float = 0.4
-    """... for this long [s] is an 'oscillation' failure: longer than one gust (turbulence_tau 0.25 s), short
-    against the position loop's 2.6 s period. Status: detector definition, plausible 0.2-1 s."""
+    """Attitude past this tilt [rad] is ``loss_of_control`` (40 deg, 0.2 rad beyond the controller's 0.5 rad
+    limit: the attitude loop has lost track; thrust could hold altitude to 63 deg). Status: detector
+    definition, plausible 0.6-1.0."""
+    oscillation_amplitude: float = 0.6
+    """Optional ``oscillation`` detector (off by default, see ``detectors``): a *swing* is a reversal of one
+    component of the attitude error (the body z axis against the one the controller commanded, world x and
+    y: roll and pitch) between two extremes at least this far apart [rad, peak to peak] ... Status:
+    detector definition, plausible 0.5-0.8 rad."""
+    oscillation_swings: int = 4
+    """... and this many swings (two full cycles) ..."""
+    oscillation_window: float = 2.0
+    """... within this time [s] are an ``oscillation`` failure (two cycles at 1 Hz or faster). Status:
+    detector definition, plausible 1.5-3 s."""
+    near_collision_margin: float = 0.03
+    """True clearance [m] from the vehicle's surface below which the flight is aborted as a
+    ``near_collision`` (a safety pilot's or an onboard monitor's call): three times the tracker's 0.01 m
+    error in full view, the closest approach the monitor can tell from a contact. Planned states keep at
+    least half a cell (0.125 m; envs.scene: a free cell holds the sphere anywhere in it), so the abort never
+    fires on a plan flown on its centres. 0 switches the detector off. Status: detector definition,
+    plausible 0.02-0.1 m (below one cell)."""
     bend_error: float = 0.15
     """A failure is attributed to ``tether_contact`` when, at that moment, a link is snagged or the cable bent
     over an edge puts the tether-angle estimate more than this [m] off the true position (the UAV radius).
     Status: attribution threshold (changes the label, not the outcome)."""
+    detectors: tuple[str, ...] = ("loss_of_control", "near_collision")
+    """The detectors switched on, beyond collisions and ``stuck`` (always on: a contact is a contact, and a
+    state never reached is never finished). ``oscillation`` is off by default: this vehicle's attitude loop
+    (7.7 rad/s at 48 Hz control) trails its own commands by 0.4-0.6 rad in still air whenever a plan asks for
+    a turn or a stop, with up to 7 swings of 0.5 rad or more within 2 s on the turn, near-obstacle and check
+    families (docs/simulator.md), so no threshold tells a wobble from flying the plan. A wobble that matters ends in
+    a contact, a near-collision, a tilt past ``max_tilt`` or a state not reached, which is the paper's own
+    account of its oscillation failures ("Oscillation leads to collision or not being able to reach a certain
+    state", Sec. V.C). benchmarks/ablation.py switches each detector on and off."""
 
 
 @dataclass(frozen=True)
@@ -505,8 +582,10 @@ class StairConfig:
     """Tether chain."""
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     """Disturbance magnitudes."""
+    wake: WakeConfig = field(default_factory=WakeConfig)
+    """The vehicle's own wake."""
     failure: FailureConfig = field(default_factory=FailureConfig)
-    """Failure thresholds."""
+    """Failure detectors."""
 
     def to_dict(self) -> dict[str, Any]:
         return _to_plain(self)
@@ -602,16 +681,21 @@ def coerce(tp: Any, value: Any, key: str, build=None) -> Any:
     return value
 
 
+SWITCHABLE_DETECTORS: tuple[str, ...] = ("loss_of_control", "oscillation", "near_collision")
+"""Detectors ``failure.detectors`` may switch off (collisions and ``stuck`` are always on)."""
+
 REMOVED_KEYS: dict[str, str] = {
     **{k: "the stop-and-go simulator" for k in ("sim.flight", "sim.cruise_speed")},
     **{k: "the wake pulse computed from the turn angle and the move length"
        for k in ("disturbances.turn_gain", "disturbances.accel_gain", "disturbances.transient_tau")},
     "disturbances.tether_bias": "the drawn per-contact localisation bias (the bias now comes from the simulated cable)",
+    **{k: "the tracking-error detector (a lag behind the setpoint is not a failure; issue 27)"
+       for k in ("failure.max_tracking_error", "failure.oscillation_time")},
     "disturbances.snag_release_rate": "the drawn snag release (a snag now lets go by physics: snag_hold, snag_slip)",
     **{k: "the tether_contact timers (a snag or a contact now fails a flight only through what it does)"
        for k in ("failure.lost_localisation_time", "failure.contact_time")},
 }
-"""Settings of the simulator before issue 17, refused with what replaced them."""
+"""Settings of earlier simulators, refused with what replaced them."""
 
 
 def _build(cls: type, data: Any, prefix: str) -> Any:
@@ -688,10 +772,24 @@ def validate(cfg: StairConfig) -> StairConfig:
         _check(v >= 0, f"disturbances.{f.name}", "must be >= 0", v)
     for k in ("wall_scale", "gap_scale", "turbulence_tau", "loc_tau", "snag_hold", "snag_slip"):
         _check(getattr(d, k) > 0, f"disturbances.{k}", "must be > 0", getattr(d, k))
+    _check(s.reference_max_accel > 0, "sim.reference_max_accel", "must be > 0", s.reference_max_accel)
+    w = cfg.wake
+    _check(w.fraction >= 0, "wake.fraction", "must be >= 0 (0 switches the wake off)", w.fraction)
+    for k in ("air_density", "disc_area", "free_decay", "hold_scale", "core", "shed_interval"):
+        _check(getattr(w, k) > 0, f"wake.{k}", "must be > 0", getattr(w, k))
+    for k in ("held_decay", "spread", "min_age"):
+        _check(getattr(w, k) >= 0, f"wake.{k}", "must be >= 0", getattr(w, k))
+    _check(w.shed_interval <= 1.0, "wake.shed_interval", "must be at most 1 s", w.shed_interval)
+    _check(1 <= w.ring <= 4096, "wake.ring", "must be in 1..4096 parcels", w.ring)
     fl = cfg.failure
-    for f in dataclasses.fields(fl):
-        v = getattr(fl, f.name)
-        _check(v > 0, f"failure.{f.name}", "must be > 0", v)
+    for k in ("max_tilt", "oscillation_amplitude", "oscillation_window", "bend_error"):
+        _check(getattr(fl, k) > 0, f"failure.{k}", "must be > 0", getattr(fl, k))
+    _check(fl.oscillation_swings >= 2, "failure.oscillation_swings", "must be >= 2 (one swing is any correction)",
+           fl.oscillation_swings)
+    _check(0 <= fl.near_collision_margin < g.resolution, "failure.near_collision_margin",
+           f"must be >= 0 and below one cell (grid.resolution={g.resolution})", fl.near_collision_margin)
+    unknown = sorted(set(fl.detectors) - set(SWITCHABLE_DETECTORS))
+    _check(not unknown, "failure.detectors", f"must name detectors among {list(SWITCHABLE_DETECTORS)}", list(fl.detectors))
     sc = cfg.scene
     for i, b in enumerate(sc.boxes):
         _check(b.kind in ("wall", "railing"), f"scene.boxes[{i}].kind", "must be 'wall' or 'railing'", b.kind)

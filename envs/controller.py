@@ -48,6 +48,8 @@ class ControlOutput:
     """Body torques [N m]."""
     tilt_cmd: float
     """Commanded tilt [rad] (for diagnostics)."""
+    z_cmd: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    """Commanded body z axis (the thrust direction), world frame, unit."""
 
 
 class CascadedPID:
@@ -157,7 +159,7 @@ class CascadedPID:
         tz = jz * (-az * erz - dz * wz) + (wx * jwy - wy * jwx)
         (mx, my, mz) = self._max_torque
         torque = np.array((min(max(tx, -mx), mx), min(max(ty, -my), my), min(max(tz, -mz), mz)))
-        return ControlOutput(thrust, torque, math.acos(min(max(zz, -1.0), 1.0)))
+        return ControlOutput(thrust, torque, math.acos(min(max(zz, -1.0), 1.0)), (zx, zy, zz))
 
     def _heading(self, yaw: float) -> tuple[float, float, float]:
         """The desired body x axis of heading ``yaw`` (numpy's cos/sin, cached)."""

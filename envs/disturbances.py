@@ -44,9 +44,16 @@ Snagging
     drags the link ``snag_slip`` off its pin (:meth:`envs.tether.Tether.slipped`). What a
     snag does to the flight is physics: the pinned cable pulls the UAV through the chain.
 
+The vehicle's own wake
+    The wash the vehicle shed earlier and meets again (:mod:`envs.wake`: parcels along its
+    true trajectory, from its thrust by momentum theory, held by nearby surfaces) adds
+    ``m g u / (2 v_h)`` to the turbulent force's std (and its share to the torque's), ``u``
+    the felt wash speed and ``v_h`` the induced velocity in hover. Not scaled by
+    ``turbulence_level``: its size comes from momentum theory, not from the knob.
+
 No disturbance takes a lattice feature (turn angle, move length in cells, a contact count
-from :mod:`risk`) as input; the flight's own dynamics make sharp turns and fast moves hard
-(:mod:`envs.flight`).
+from :mod:`risk`) as input: whatever a sharp turn, a long move or a stop costs comes from
+the flight (:mod:`envs.flight`), the cable and the vehicle's own wake.
 """
 
 from __future__ import annotations
@@ -121,7 +128,7 @@ class Disturbances:
         return out
 
     def step(self, dt: float, clearance: float, gap_width: float, visibility: float,
-             tether_length: float, to_anchor, tether_error=None) -> DisturbanceSample:
+             tether_length: float, to_anchor, tether_error=None, wake: float = 0.0) -> DisturbanceSample:
         """Advance all processes by ``dt`` and return the current disturbance.
 
         Parameters
@@ -141,13 +148,19 @@ class Disturbances:
             (:meth:`envs.tether.Tether.angle_estimate` minus the true position). The fused
             estimate leans on the tether as far as the camera is occluded, so its bias is
             ``(1 - visibility) tether_error``. None: no tether, no bias.
+        wake : float
+            Unsteady thrust [fraction of the hover thrust] from the vehicle's own wash met
+            again (:meth:`envs.wake.Wake.thrust_fraction`); added to the turbulent force's
+            std as ``m g wake`` (and to the torque's through ``torque_ratio``). It comes
+            from momentum theory, so the difficulty knob ``turbulence_level`` does not
+            scale it.
         """
         c = self.cfg
         sigma = self.mg * c.turbulence_level * (
             c.turbulence_base
             + c.turbulence_wall * np.exp(-max(clearance, 0.0) / c.wall_scale)
             + c.turbulence_gap * np.exp(-max(gap_width - 2 * self.radius, 0.0) / c.gap_scale)
-        )
+        ) + self.mg * wake
         a, sa, b, sb = self._ou_coefficients(dt)
         z = self.rng.standard_normal(15).tolist()
         s = sigma * sa

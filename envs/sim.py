@@ -15,8 +15,11 @@ velocity carries over into the next move; only the last state (``fly_to(..., fin
 is held until settled (true position within ``reach_tolerance``, slower than
 ``settle_speed``). Snags pin a link with a limited holding force and let go when the cable
 slides off; the localisation sees the tether-angle estimate of the simulated cable.
-Failures: collision, tilt / tracking error, stuck; ``tether_contact`` is an attribution
-(:meth:`StairSim._tether_bound`). Nothing here reads a turn angle or a move length.
+The vehicle sheds its wash along the way (:mod:`envs.wake`) and is buffeted where it meets
+it again. Failures are events (:mod:`envs.failure`): collision, near-collision abort, loss of
+control (tilt, sustained oscillation of the attitude), stuck; ``tether_contact`` is an
+attribution (:meth:`StairSim._tether_bound`). Nothing here reads a turn angle or a move
+length, and nothing reads the distance to the setpoint.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from .flight import LegReference
 from .scene import GROUP_CLUTTER, GROUP_ENV, KIND_RAILING, Scene, build_bodies
 from .tether import Tether
 from .uav import Quadrotor
+from .wake import Wake
 
 __all__ = ["StairSim", "MoveResult", "RAY_DIRECTIONS"]
 
@@ -145,7 +149,10 @@ class StairSim:
         self.ctrl = CascadedPID(cfg.controller, cfg.uav, self.dt_ctrl)
         self.dist = Disturbances(cfg.disturbances, cfg.uav.mass, cfg.uav.radius, rng)
         self.detector = FailureDetector(cfg.failure, cfg.sim.move_timeout + cfg.sim.move_time)
-        self.ref = LegReference(cfg.sim.move_time, cfg.sim.reference_tau, start)
+        self.ref = LegReference(cfg.sim.move_time, cfg.sim.reference_tau, start, cfg.sim.reference_max_accel)
+        self.wake = Wake(cfg.wake, self.dt_ctrl, cfg.uav.mass * 9.81)
+        self._thrust = cfg.uav.mass * 9.81  # the rotors' thrust [N] (last command; hover at first)
+        self._z_cmd = (0.0, 0.0, 1.0)  # the attitude (body z axis) last commanded
         self.tether_error = np.zeros(3)
         # The tracker's fixes, oldest first: the controller sees the one loc_latency old.
         self._fixes: deque = deque(maxlen=int(round(cfg.disturbances.loc_latency * cfg.sim.control_hz)) + 1)
@@ -292,8 +299,9 @@ class StairSim:
         straight = math.sqrt(float(to_anchor @ to_anchor))  # = |UAV - anchor| bit for bit (a - b = -(b - a))
         n = max(straight, 1e-9)
         tl = teth.length if teth is not None else 0.0
+        wake = self.wake.thrust_fraction(self.wake.step(self.time, pos, self._thrust, clearance)) if self.wake.active else 0.0
         dist = self.dist.step(self.dt_ctrl, clearance, gap, vis, tl, (ux / n, uy / n, uz / n),
-                              tether_error=self.tether_error.tolist() if teth is not None else None)
+                              tether_error=self.tether_error.tolist() if teth is not None else None, wake=wake)
         self._fixes.append(pos)
         (fx, fy, fz), (lx, ly, lz) = self._fixes[0], dist.loc_error
         est_pos = (fx + lx, fy + ly, fz + lz)
@@ -302,17 +310,20 @@ class StairSim:
         self._est = est_pos, est_vel
         out = self.ctrl.compute(est_pos, est_vel, st.rot, st.omega_body, ref_pos, ref_vel, ref_acc)
         self.uav.set_command(out.thrust, out.torque, st, dist.force, dist.torque)
+        self._thrust = out.thrust
         if teth is not None:
             teth.update(pos, self.dt_ctrl, straight)
         self.uav.apply()
         p.stepSimulation(physicsClientId=c)
         self.physics_steps += self.n_sub
         self.time += self.dt_ctrl
-        rx, ry, rz = ref_pos
-        dr = np.array((pos[0] - rx, pos[1] - ry, pos[2] - rz))
-        track = math.sqrt(float(dr @ dr))
         snagged = bool(teth is not None and teth.snags)
-        reason = self.detector.update(self.dt_ctrl, uav_kinds, st.tilt, track)
+        # Roll and pitch (the world x, y of the body z axis) against what the controller had
+        # commanded for this state: what rocks here the controller did not ask for.
+        rot, (zx, zy, _) = st.rot, self._z_cmd
+        lean = (float(rot[0, 2]) - zx, float(rot[1, 2]) - zy)
+        self._z_cmd = out.z_cmd
+        reason = self.detector.update(self.dt_ctrl, uav_kinds, st.tilt, lean, clearance)
         if reason is not None and self._tether_bound(snagged, bool(touching)):
             reason = "tether_contact"
         return reason

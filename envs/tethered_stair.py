@@ -88,8 +88,9 @@ class TetheredStairEnv(gym.Env):
 
     ## Episode End
 
-    ``terminated``: goal reached, or a failure (``collision_wall``,
-    ``collision_railing``, ``oscillation``, ``tether_contact``, ``stuck``).
+    ``terminated``: goal reached, or a failure, one of ``envs.FAILURE_REASONS``
+    (``collision_wall``, ``collision_railing``, ``near_collision``, ``loss_of_control``,
+    ``oscillation`` when that detector is on, ``tether_contact``, ``stuck``).
     ``truncated``: only the registered time limit (``max_episode_steps``).
     The goal is only reached by a step (the start is never the goal, see Starting State).
 
@@ -112,6 +113,9 @@ class TetheredStairEnv(gym.Env):
       the observation); only a step into the goal cell is held until settled
       (``docs/simulator.md``). Before issue 17 every step ended at rest and a wake pulse
       computed from the turn angle and the move length was injected; that simulator is gone.
+      Since issue 27 a failure is an event (a contact, a near-collision abort, a tilt past the
+      limit, a state not reached in time; no detector reads the setpoint), the setpoint's
+      acceleration is bounded, and the vehicle meets its own wake (``envs/wake.py``).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 4}

@@ -38,6 +38,14 @@ def quiet_runner():
     r.close()
 
 
+@pytest.fixture(scope="module")
+def contact_runner():
+    """Quiet, and without the near-collision abort, so a flight at an obstacle ends in its contact."""
+    r = TrialRunner(load_config(**QUIET, **{"failure.detectors": ["loss_of_control"]}))
+    yield r
+    r.close()
+
+
 # -- scene and grid ---------------------------------------------------------------------------
 @pytest.mark.parametrize("which", ["grid", "tether_grid"])
 def test_grid_agrees_with_pybullet_scene(which):
@@ -215,24 +223,38 @@ def test_same_seed_same_outcome_different_seeds_differ(runner):
 
 
 # -- failure reasons, each provoked by a path built for it --------------------------------------
-def test_collision_wall(quiet_runner):
+def _fly_at_wall(runner):
     # Fly at the wall x = 4: the last free column is x index 14; index 15 is inside the wall's inflation.
-    sc = quiet_runner.scene
+    sc = runner.scene
     start = (12, 12, 18)
     assert sc.grid.is_viable(start)
-    sim = quiet_runner.sim
+    sim = runner.sim
     sim.reset(start, np.random.default_rng(0))
     res = None
     for k in range(1, 6):
         res = sim.fly_to((start[0] + k, 12, 18))
         if res.reason:
             break
+    return res, sim
+
+
+def test_collision_wall(contact_runner):
+    res, sim = _fly_at_wall(contact_runner)
     assert res.reason == "collision_wall"
 
 
-def test_collision_railing(quiet_runner):
+def test_near_collision_aborts_before_the_contact(quiet_runner):
+    """Issue 27: with the default detectors the same flight is aborted as a near-collision,
+    while the vehicle's surface is still clear of the wall (and closer than the margin)."""
+    res, sim = _fly_at_wall(quiet_runner)
+    assert res.reason == "near_collision"
+    clearance = sim.scene.clearance(sim.state.pos) - sim.cfg.uav.radius
+    assert 0.0 < clearance < sim.cfg.failure.near_collision_margin + 0.02  # one control step at < 1 m/s
+
+
+def test_collision_railing(contact_runner):
     # Fly down through the level-2 railing's top rail (x = 1.0, z = 3.9).
-    sim = quiet_runner.sim
+    sim = contact_runner.sim
     start = (4, 8, 18)
     sim.reset(start, np.random.default_rng(0))
     res = None
@@ -243,18 +265,29 @@ def test_collision_railing(quiet_runner):
     assert res.reason == "collision_railing"
 
 
-def test_oscillation():
-    # Diagonal reversals in the open middle, far from any surface, no disturbance at all: the
-    # setpoint turns back at 0.71 m/s in ~0.3 s, the vehicle (tilt-limited to 5.4 m/s^2)
-    # cannot, and ends more than max_tracking_error off its setpoint for oscillation_time.
-    r = TrialRunner(load_config(**QUIET))
+def test_a_lag_behind_the_setpoint_is_no_failure():
+    # Issue 27: diagonal reversals in the open middle, far from any surface, no disturbance
+    # at all. The vehicle falls behind its setpoint at every reversal (until issue 27 a
+    # tracking error above 0.35 m for 0.4 s failed it as "oscillation"); in free air it
+    # recovers, so the flight succeeds.
+    r = TrialRunner(load_config(**QUIET, **{"wake.fraction": 0.0}))
     try:
         zig = [(7, 8, 19), (8, 9, 19)] * 4
-        recs = [r.fly_path(zig, k) for k in range(2)]
-        assert [rec.failure_reason for rec in recs] == ["oscillation"] * 2
-        # The same zigzag along a face (0.5 m/s) is within the vehicle's limits.
-        face = [(7, 8, 19), (8, 8, 19)] * 4
-        assert r.fly_path(face, 0).success
+        assert all(r.fly_path(zig, k).success for k in range(2))
+    finally:
+        r.close()
+
+
+def test_oscillation_is_the_vehicle_rocking():
+    # The optional oscillation detector: an attitude loop with almost no damping rocks the
+    # vehicle by itself in still air; the detector sees the attitude swing against what the
+    # controller commanded, not a distance to the setpoint.
+    # (The tilt limit is off here: this loop, left to itself, also tilts past it soon after.)
+    on = {"failure.detectors": ["near_collision", "oscillation"]}
+    r = TrialRunner(load_config(**QUIET, **on, **{"wake.fraction": 0.0, "controller.att_kd": [3.0, 3.0, 3.0]}))
+    try:
+        rec = r.fly_path(_straight(r.scene.start_cell, 4), 0)
+        assert rec.failure_reason == "oscillation"
     finally:
         r.close()
 
@@ -291,7 +324,9 @@ def test_tether_contact():
     try:
         recs = [r.fly_path(path, k) for k in range(2)]
         assert [rec.failure_reason for rec in recs] == ["tether_contact"] * 2
-        assert all(rec.failed_state > 6 for rec in recs)  # only once below the rail
+        # only once the cable reaches the rail: the taut model's contact begins at state 7, the
+        # simulated (sagging) cable touches a state or two before it
+        assert all(rec.failed_state >= 5 for rec in recs)
     finally:
         r.close()
 

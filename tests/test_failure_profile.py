@@ -48,3 +48,25 @@ def test_ablation_target_needs_disjoint_cis():
     assert t == {"checked": True, "reversal_above_straight": True, "reversal_diag_above_straight": False,
                  "sqrt3_above_straight": False}
     assert ablation.target({}) == {"checked": False}
+
+
+def test_every_turn_succeeds_in_still_air(scene):
+    """Issue 27: with turbulence, localisation noise and the wake off, a turn of any angle in
+    the open is flown (the vehicle lags behind its setpoint at a sharp turn and recovers):
+    the turn factor is no longer made by a detector. Also the near-obstacle family: turning
+    back or stopping next to a wall is flown too when nothing disturbs the flight."""
+    from envs.trial import TrialRunner
+
+    cfg = fp.profile_config(off=("turbulence", "localisation", "wake"))
+    fams = fp.families(scene)
+    with TrialRunner(cfg) as r:
+        for fam in ("turn", "near_obstacle"):
+            for label, path in fams[fam]:
+                rec = r.fly_path(path, 0)
+                assert rec.success, (fam, label, rec.failure_reason)
+
+
+def test_the_wake_is_a_channel_of_its_own():
+    assert fp.CHANNELS["wake"] == {"wake.fraction": 0.0}
+    assert fp.profile_config(off=("wake",)).wake.fraction == 0.0
+    assert fp.profile_config().wake.fraction > 0.0

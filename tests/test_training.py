@@ -495,3 +495,15 @@ def test_planning_model_reads_the_results_fit_run(tmp_path):
     f.write_text(json.dumps({"tasks": {}}))
     with pytest.raises(ValueError, match="not a results file"):
         planning_model(f)
+
+
+def test_wilson_interval_holds_the_observed_rate_exactly():
+    """At 0 or n failures rounding left the bound 5.6e-17 past the rate (0 of 3: lower
+    bound above 0.0); the interval must hold the rate itself, for every count."""
+    from training.metrics import wilson_interval
+
+    for n in (1, 3, 7, 60, 200):
+        k = np.arange(n + 1)
+        lo, hi = wilson_interval(k, np.full(n + 1, n))
+        assert np.all(lo <= k / n) and np.all(k / n <= hi)
+        assert lo[0] == 0.0 and hi[-1] == 1.0

@@ -107,7 +107,7 @@ def test_transfer_bad_inputs_name_the_problem(tmp_path, model_file, args, msg):
 
 
 # -- --free-width: refit with the free width on the model's own trials -----------------------------
-REASONS = ("collision_wall", "oscillation", "tether_contact", "stuck", "collision_railing")
+REASONS = ("collision_wall", "loss_of_control", "tether_contact", "stuck", "near_collision")
 
 
 def _fake_collection(folder: Path, collect_hash: str = "h0"):

@@ -54,14 +54,18 @@ heads would not fit in memory, a step size that can only diverge, a run of days.
 
 # Which elements a failure reason points to (the cause-specific likelihood term). A reason
 # not listed here (e.g. "stuck") is treated as "any element" (the paper's generic term).
-# A tether-contact failure (a snag that holds, or unbroken contact that spoils the
-# tether-angle localisation: envs/failure.py) is put on the contact element alone: the
-# length's own physics (sway, spool pull, range noise) acts through oscillation. With the
+# A contact or a near-collision abort is the vehicle pushed into a surface: clearance and
+# line of sight (the localisation noise). Loss of control (a tilt past the limit, or, when
+# that detector is on, a sustained oscillation) is the flight itself: the move, the turn, the
+# cable's length. A tether-contact failure (any failure while a link is snagged or the cable
+# is bent over an edge: envs/failure.py) is put on the contact element alone: with the
 # length in this set too, the length head took the contacts' share (the contact head fitted
 # r = 0 at every count) and over-predicted clean long paths through the open middle.
 DEFAULT_CAUSES: dict[str, list[str]] = {
     "collision_wall": ["distance", "visibility"],
     "collision_railing": ["distance", "visibility"],
+    "near_collision": ["distance", "visibility"],
+    "loss_of_control": ["action_length", "turn", "tether_length"],
     "oscillation": ["action_length", "turn", "tether_length"],
     "tether_contact": ["tether_contacts"],
 }

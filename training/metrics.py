@@ -24,7 +24,8 @@ def wilson_interval(failures, n, confidence: float = 0.95) -> tuple[np.ndarray, 
     den = 1 + z**2 / n
     centre = (p + z**2 / (2 * n)) / den
     half = z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / den
-    return np.clip(centre - half, 0, 1), np.clip(centre + half, 0, 1)
+    # The interval holds p; at k = 0 or n rounding can leave a bound a hair past it (5.6e-17).
+    return np.clip(np.minimum(centre - half, p), 0, 1), np.clip(np.maximum(centre + half, p), 0, 1)
 
 
 def brier(pred, outcome) -> float:
