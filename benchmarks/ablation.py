@@ -38,7 +38,7 @@ STILL_AIR = ("turbulence", "localisation", "wake")
 def settings() -> dict[str, dict]:
     """Setting name -> ``{"off": channels switched off, "detectors": detectors on or None}``
     (None: the config's own, ``failure.detectors``)."""
-    from envs.config import FailureConfig, SWITCHABLE_DETECTORS
+    from envs.config import SWITCHABLE_DETECTORS, FailureConfig
 
     default = tuple(FailureConfig().detectors)
     out: dict[str, dict] = {"all_on": {"off": (), "detectors": None}}

@@ -218,5 +218,6 @@ def test_bench_env_flies_the_main_jobs_first_jobs_and_times_the_engine():
     first = plan_paths(cfg)[0]
     assert [c for c, _ in jobs] == [first["cells"]] * 3  # the plan's first path, its first 3 trials
     assert [s for _, s in jobs] == [trial_seed(cfg.seed, 0, k) for k in range(3)]
-    rate, share = bench_env.collect_speed(2)
+    rate, share, sim_time = bench_env.collect_speed(2)
     assert rate > 0 and 0.05 < share < 0.95  # the engine is a real, partial share of a trial
+    assert sim_time > 0.5  # at least the hold at s_0, simulated seconds per trial

@@ -24,11 +24,14 @@ def test_straight_flight_has_no_lag_and_constant_speed():
     ref = LegReference(0.5, 0.1, [0, 0, 0])
     pts = [np.array([0.25 * k, 0, 0]) for k in range(12)]
     samples = _fly_legs(ref, list(zip(pts[:-1], pts[1:])))
-    # After the start-up transient the setpoint sits on the carrot at the leg speed.
+    # After the start-up transient the setpoint moves at the leg speed, and it trails the
+    # lattice's clock by the start-up offset only: each move's carrot starts where the
+    # setpoint is, so the offset neither grows nor surges (issue 27).
     p, v, a = samples[-1]
     assert np.allclose(v, [0.5, 0, 0], atol=1e-3)
-    assert np.allclose(p, pts[-1], atol=2e-3)
     assert np.abs(a).max() < 0.05
+    ends = [samples[24 * k - 1][0][0] - pts[k][0] for k in (5, 8, 11)]
+    assert -0.03 < ends[0] < 0 and np.allclose(ends, ends[0], atol=1e-3)
 
 
 def test_velocity_is_continuous_and_a_reversal_asks_more_than_a_straight_leg():

@@ -17,7 +17,16 @@ import torch
 
 from risk import FEATURE_NAMES, learned
 from risk.learned import MODEL_FORMAT, LearnedRisk
-from training.shards import PLAN_FILE, ShardError, ShardPlan, Trials, load_trials, read_shard, shard_name, write_shard
+from training.shards import (
+    PLAN_FILE,
+    ShardError,
+    ShardPlan,
+    Trials,
+    load_trials,
+    read_shard,
+    shard_name,
+    write_shard,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -102,17 +111,24 @@ def _w2_record(entries) -> tuple[int, str]:
     return i, entries[i][0].rsplit("/", 1)[1]
 
 
-def test_row3_a_deflated_giant_storage_is_refused_before_torch_allocates(tmp_path, no_torch_load):
-    """Issue 26 row 3: a real model.pt whose heads.w2 storage declares 5e8 elements, its
-    record (the weights, then zeros to 2 GB) deflated: a 2 MB file with a valid checksum
-    (over the (6, 16, 16) view) made torch allocate 2.3 GB. Now refused from the zip's
-    directory, naming the record, before torch.load and with a few MB of Python memory."""
+def _giant_numel_entries(tmp_path):
+    """The zip entries of a saved model whose data.pkl declares 5e8 elements for the storage
+    of one weight, and that record's index."""
     good = tmp_path / "good.pt"
     _model().save(good)
     entries = _entries(good)
     i, key = _w2_record(entries)
     pkl_i = next(j for j, (n, _) in enumerate(entries) if n.endswith("/data.pkl"))
     entries[pkl_i] = (entries[pkl_i][0], _set_numel(entries[pkl_i][1], key, 500_000_000))
+    return entries, i, key
+
+
+def test_row3_a_deflated_giant_storage_is_refused_before_torch_allocates(tmp_path, no_torch_load):
+    """Issue 26 row 3: a real model.pt whose heads.w2 storage declares 5e8 elements, its
+    record (the weights, then zeros to 2 GB) deflated: a 2 MB file with a valid checksum
+    (over the (6, 16, 16) view) made torch allocate 2.3 GB. Now refused from the zip's
+    directory, naming the record, before torch.load and with a few MB of Python memory."""
+    entries, i, key = _giant_numel_entries(tmp_path)
     size, mb = 500_000_000 * 4, 1 << 20
     first = entries[i][1] + bytes(mb - len(entries[i][1]))
     co = zlib.compressobj(9, zlib.DEFLATED, -15)
@@ -143,12 +159,7 @@ def test_row3_a_deflated_giant_storage_is_refused_before_torch_allocates(tmp_pat
 def test_row3_a_storage_bigger_than_its_record_is_refused_before_torch_load(tmp_path, no_torch_load):
     """Issue 26 row 3: data.pkl declaring 5e8 elements for a 6144-byte record is refused from
     the sizes alone, naming the storage and the record."""
-    good = tmp_path / "good.pt"
-    _model().save(good)
-    entries = _entries(good)
-    i, key = _w2_record(entries)
-    pkl_i = next(j for j, (n, _) in enumerate(entries) if n.endswith("/data.pkl"))
-    entries[pkl_i] = (entries[pkl_i][0], _set_numel(entries[pkl_i][1], key, 500_000_000))
+    entries, i, key = _giant_numel_entries(tmp_path)
     bad = tmp_path / "model.pt"
     _write_zip(bad, entries)
     with pytest.raises(ValueError) as err:

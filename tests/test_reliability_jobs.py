@@ -6,10 +6,8 @@ bounded where the config enters."""
 
 import errno
 import fcntl
-import json
 import os
 import re
-import runpy
 import shutil
 import subprocess
 import sys
@@ -19,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_reliability_scripts import _script_error as script_error  # noqa: E402  (tests/ is on sys.path)
 
 from training import config as C
 from training.collect_trials import CollectConfig, collect
@@ -74,12 +73,8 @@ def _held(*lock_files: Path):
 
 
 def _script_error(monkeypatch, script: str, *args: str) -> str:
-    """Run ``training/<script>`` as ``__main__`` in-process; the message it exits with."""
-    monkeypatch.setattr(sys, "argv", [script, *args])
-    with pytest.raises(SystemExit) as exc:
-        runpy.run_path(str(ROOT / "training" / script), run_name="__main__")
-    msg = exc.value.code
-    assert isinstance(msg, str) and msg.startswith("error: "), msg
+    """Run ``training/<script>`` as ``__main__`` in-process; the short one-line message it exits with."""
+    msg = script_error(monkeypatch, script, *args)
     _one_short_line(msg)
     return msg
 

@@ -124,7 +124,6 @@ def test_exact_mode_timeout_in_the_label_search_names_risk_aware_planner():
 def test_random_rl_goals_never_include_the_start():
     """Issue 26 row 15 (follow-up): the env now refuses a start at its goal, so the RL job's
     "random" tasks must not draw the start cell as a goal (seeds 11 and 63 did)."""
-    import envs
     from training.train_rl import task_goals
 
     scene = envs.Scene(envs.load_config())

@@ -31,9 +31,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from training import atomic
+from training import atomic, lock
 from training import config as C
-from training import lock
 from training.executor import BACKENDS, Executor, add_arguments, tick
 from training.log import add_quiet, quiet_requested, setup
 from training.shards import (
