@@ -17,7 +17,7 @@ is held until settled (true position within ``reach_tolerance``, slower than
 slides off; the localisation sees the tether-angle estimate of the simulated cable.
 The vehicle sheds its wash along the way (:mod:`envs.wake`) and is buffeted where it meets
 it again. Failures are events (:mod:`envs.failure`): collision, near-collision abort, loss of
-control (tilt, sustained oscillation of the attitude), stuck; ``tether_contact`` is an
+control (tilt; a sustained oscillation when that detector is on), stuck; ``tether_contact`` is an
 attribution (:meth:`StairSim._tether_bound`). Nothing here reads a turn angle or a move
 length, and nothing reads the distance to the setpoint.
 """
