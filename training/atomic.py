@@ -41,29 +41,21 @@ def write_text(path: str | Path, text: str) -> None:
         The write failed (e.g. no space left); the temporary file is removed and ``path`` is
         as it was.
     """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
+    with replacing(path, tmp_name=f".{Path(path).name}.tmp") as tmp:
         tmp.write_text(text)
-        os.replace(tmp, path)
-    except BaseException as e:
-        tmp.unlink(missing_ok=True)
-        if isinstance(e, OSError):
-            raise write_failed(path, e) from None
-        raise
 
 
 @contextlib.contextmanager
-def replacing(path: str | Path) -> Iterator[Path]:
+def replacing(path: str | Path, tmp_name: str | None = None) -> Iterator[Path]:
     """A temporary sibling of ``path`` to write to, renamed onto ``path`` when the block ends.
 
     The temporary name keeps the suffix (``.<stem>.tmp<suffix>``) so that writers that read
     the format from it (``savefig``, ``np.savez``, SB3's ``save``) write the same bytes. A
     block that fails removes the temporary file and leaves ``path`` as it was; an OSError
-    becomes :class:`OutDirError` naming ``path``.
+    becomes :class:`OutDirError` naming ``path``. ``tmp_name`` overrides the temporary name.
     """
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    tmp = path.with_name(tmp_name or f".{path.stem}.tmp{path.suffix}")
     try:
         yield tmp
         os.replace(tmp, path)
