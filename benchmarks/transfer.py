@@ -47,6 +47,7 @@ import json
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -54,7 +55,7 @@ import torch
 import envs
 import risk
 from risk.features import FREE_WIDTH
-from risk.learned import LearnedRisk, fit_learned_risk
+from risk.learned import LearnedRisk, fit_learned_risk, load_model
 from training import atomic
 from training import config as C
 from training.collect_trials import fly_paths, plan_paths, resolve, trial_seed
@@ -87,7 +88,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
-def check_args(a: argparse.Namespace) -> tuple[Path, LearnedRisk]:
+def check_args(a: argparse.Namespace) -> tuple[Path, Any]:
     """The scene file and the model; ValueError naming the bad argument."""
     for flag, v, lo in (("--paths", a.paths, 1), ("--trials", a.trials, 1), ("--workers", a.workers, 0)):
         if v < lo:
@@ -95,7 +96,11 @@ def check_args(a: argparse.Namespace) -> tuple[Path, LearnedRisk]:
     scene = resolve(a.scene)
     if not scene.is_file():
         raise ValueError(f"--scene: scene file {scene} does not exist")
-    return scene, LearnedRisk.load(resolve(a.model))  # ValueError: "model file ... does not exist"
+    model = load_model(resolve(a.model))  # ValueError: "model file ... does not exist"
+    if a.free_width and not isinstance(model, LearnedRisk):
+        raise ValueError(f"--free-width refits a LearnedRisk model (model.interaction mlp or none); {a.model} is a "
+                         f"{type(model).__name__} (curves and pair elements): leave --free-width out")
+    return scene, model
 
 
 def held_out_paths(scene: Path, n: int, seed: int) -> list[dict]:
@@ -278,6 +283,24 @@ def path_rows(plans: list[dict], pred: dict[str, np.ndarray], failed: np.ndarray
     return rows
 
 
+def intervals(ctx, model, plans: list[dict], rows: list[dict]) -> dict | None:
+    """For an ensemble model: each path's 90% interval of the members (added to its row) and
+    the coverage, as ``training/fit_risk.py`` reports it in-scene (``ci``: the observed
+    rate's Wilson 95% CI overlaps the interval; ``plain``: the rate lies inside it)."""
+    if getattr(model, "members", 1) < 2:
+        return None
+    for p, r in zip(plans, rows):
+        x = model.rows(ctx, p["cells"])
+        _, r["interval_low"], r["interval_high"] = model.interval(x)
+        _, r["members_low"], r["members_high"] = model.interval(x, dispersion=False)
+    out: dict = {"members": model.members, "dispersion": model.dispersion}
+    for key, lo, hi in (("", "interval_low", "interval_high"), ("members_", "members_low", "members_high")):
+        out[key + "ci"] = float(np.mean([r[hi] >= r["ci"][0] and r[lo] <= r["ci"][1] for r in rows]))
+        out[key + "plain"] = float(np.mean([r[lo] <= r["observed"] <= r[hi] for r in rows]))
+        out[key + "median_width"] = float(np.median([r[hi] - r[lo] for r in rows]))
+    return out
+
+
 def calibration(predicted: np.ndarray, failed: np.ndarray) -> dict:
     """``learned``: ECE and Brier of one path risk per path over the pooled trials of
     ``failed`` (paths, trials); ``inside_ci`` / ``within_tolerance``: path counts."""
@@ -332,6 +355,7 @@ def main(argv: list[str] | None = None) -> dict:
     failed = fly(scene, plans, a.trials, a.seed, a.workers, physics)
     pred = predictions(scene_context(scene, physics), model, plans, fits["models"] if fits else None)
     rows = path_rows(plans, pred, failed)
+    coverage = intervals(scene_context(scene, physics), model, plans, rows)
     result = {"scene": str(scene), "model": str(model_path),
               "model_scene": model.config.get("run", {}).get("collect", {}).get("scene"), "physics": physics,
               "seed": a.seed, "paths": len(rows), "trials_per_path": a.trials, "trials": int(failed.size),
@@ -339,6 +363,8 @@ def main(argv: list[str] | None = None) -> dict:
               **score({k: pred[k] for k in ("learned", "default_curves")}, failed),
               "tolerance": CALIBRATION_TOLERANCE, "inside_ci": sum(r["inside_ci"] for r in rows),
               "within_tolerance": sum(r["within_tolerance"] for r in rows), "per_path": rows}
+    if coverage is not None:
+        result["interval"] = coverage
     if fits is not None:
         result["free_width"] = free_width_result(pred, failed, fits["info"])
     line = json.dumps(result)

@@ -4,8 +4,11 @@ seed: 0
 collect:
   scene: configs/staircase.yaml
   out: runs/trials/default
-  train_paths: 160      # fitting paths, split by path into train / validation
-  train_trials: 10
+  # Rebalanced for the decomposable model (issue 28): four times the training paths at half
+  # the trials each (3200 trials, 1600 before). Paths, not trials per path, are what the
+  # pair elements need (a pair table has up to 16 x 16 cells); the job stays under 15 min.
+  train_paths: 640      # fitting paths, split by path into train / validation
+  train_trials: 5
   eval_paths: 30        # held-out paths for calibration (first two: the viewpoints)
   eval_trials: 200
   max_states: 20
@@ -15,11 +18,13 @@ model:
   lr: 0.02
   max_epochs: 300
   patience: 25
-  # The six elements plus the interaction element (a joint head over a state's six
-  # features). Chosen by validation likelihood: on these trials, fit seeds 0-3, validation
-  # NLL 1.71-1.99 with it against 2.39-2.62 for the paper's six alone (held-out ECE
-  # 0.023-0.042 against 0.044-0.066; README, Learned risk).
-  interaction: true
+  # The paper's six curves and stop, plus the pair elements the data ask for (ranked, kept
+  # only when they improve validation NLL by 0.002 nats per trial; at most 8), purified into
+  # the curves, and an ensemble of 8 bootstrap fits over training paths for the intervals
+  # (risk.decomposed_fit; docs/learned-risk.md). The black-box joint head of issue 19 is
+  # `interaction: mlp`, fitted beside for comparison (metrics.json, "black_box").
+  interaction: pairs
+  members: 8
   # The stop element (a flag, 1 at a path's last state): the UAV flies through every state
   # but the last, where it brakes to rest and hovers until settled, and that state fails far
   # more often than a pass through the same kind of cell (docs/learned-risk.md). The joint

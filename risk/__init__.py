@@ -37,6 +37,7 @@ from .features import (
 )
 from .grid import OccupancyGrid, as_grid, neighbour_moves
 from .report import RiskReport, risk_report, risk_table
+from .shares import element_shares, elements_of_feature, one_feature_share
 from .tether import TautTether, TetherState
 
 
@@ -89,4 +90,7 @@ __all__ = [
     "TautTether",
     "TetherState",
     "LearnedRisk",
+    "element_shares",
+    "elements_of_feature",
+    "one_feature_share",
 ]

@@ -56,7 +56,7 @@ from .model_file import (
     read_model_file,
 )
 
-__all__ = ["TrialBatch", "LearnedRisk", "trial_log_likelihood", "FitResult", "fit_learned_risk"]
+__all__ = ["TrialBatch", "LearnedRisk", "trial_log_likelihood", "FitResult", "fit_learned_risk", "load_model"]
 
 INTERACTION = "interaction"
 
@@ -476,6 +476,20 @@ class LearnedRisk(nn.Module):
                           "unchecked (allow_unchecked=True); save it again to get a checked file", stacklevel=2)
         model.eval()
         return model
+
+
+def load_model(path: str | Path, expect: Mapping | None = None, *, allow_unchecked: bool = False):
+    """A model file of either kind: :class:`risk.decomposed.DecomposedRisk` (format 5, the
+    default model of ``training/fit_risk.py``) or :class:`LearnedRisk` (formats 2-4: the
+    one-feature MLP heads, with or without the black-box joint head). Both offer ``risk(rows)``,
+    ``rows(ctx, path)``, ``elements(ctx, goal)``, ``path_risk(batch)``, ``element_names``.
+    ValueError naming the file if it is missing or not a model file."""
+    from .decomposed import DecomposedRisk
+    from .model_file import DECOMPOSED_FORMAT, file_format
+
+    if file_format(path) == DECOMPOSED_FORMAT:
+        return DecomposedRisk.load(path, expect)
+    return LearnedRisk.load(path, expect, allow_unchecked=allow_unchecked)
 
 
 def check_feature_names(names: Sequence[str], interaction: bool = False) -> None:

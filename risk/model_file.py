@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import io
 import json
 import math
 import re
@@ -202,6 +203,9 @@ def _check_blob(blob: Any, path: Path, allow_unchecked: bool = False) -> dict[st
     if not isinstance(blob, dict):
         raise ValueError(f"{bad} is not a LearnedRisk file: it holds a {type(blob).__name__}, not a dict")
     fmt = blob.get("format")
+    if fmt == 5:
+        raise ValueError(f"{bad} is a decomposed model (format 5, curves and pair elements): read it with "
+                         "risk.learned.load_model or risk.decomposed.DecomposedRisk.load")
     if type(fmt) is not int or fmt not in READ_FORMATS:
         raise ValueError(f"{bad} has format {fmt!r}, this code reads {READ_FORMATS}")
     if fmt in UNCHECKED_FORMATS and not allow_unchecked:
@@ -337,3 +341,209 @@ def read_model_file(path: str | Path, shapes: Shapes, allow_unchecked: bool = Fa
             raise ValueError(f"{bad} fails its checksum (file {blob['checksum']!r}, content {got!r}): it is "
                              "corrupt or was modified")
     return blob, fields
+
+
+# -- decomposed models (format 5) --------------------------------------------------------------
+DECOMPOSED_FORMAT = 5
+"""Format of :class:`risk.decomposed.DecomposedRisk` files (``kind: "pairs"``)."""
+MAX_KNOTS, MAX_MEMBERS, MAX_PAIRS = 256, 1024, 64
+"""Bounds a decomposed model file may declare: knots per curve or pair axis, ensemble
+members, pairs; with them no file can ask for more than a few hundred MB before its tensors
+are read."""
+_DECOMPOSED_FIELDS = frozenset({"format", "kind", "feature_names", "knots", "pairs", "pair_knots", "members",
+                                "dispersion", "config", "state_dict", "checksum"})
+
+
+def _decomposed_checksum(blob: Mapping[str, Any]) -> str:
+    """sha256 over every field but the tensors and the checksum (canonical JSON), then the
+    tensors as :func:`_checksum` hashes them."""
+    h = hashlib.sha256()
+    ident = {k: blob[k] for k in sorted(_DECOMPOSED_FIELDS - {"state_dict", "checksum"})}
+    h.update(json.dumps(ident, sort_keys=True).encode())
+    state = blob["state_dict"]
+    _check_own_storages(state, "checksum")
+    for name in sorted(state):
+        t = state[name].detach()
+        raw = torch.empty(0, dtype=torch.uint8).set_(t.untyped_storage())
+        h.update(b"\0" + json.dumps([name, str(t.dtype), list(t.shape)]).encode() + b"\0")
+        h.update(raw.numpy())
+    return h.hexdigest()
+
+
+def _knot_list(v: Any, where: str, bad: str) -> list[float]:
+    if (not isinstance(v, list) or not 1 <= len(v) <= MAX_KNOTS
+            or not all(type(x) is float and math.isfinite(x) for x in v)
+            or any(b <= a for a, b in zip(v, v[1:]))):
+        raise ValueError(f"{bad}: {where} must be a list of 1..{MAX_KNOTS} finite, strictly increasing floats, "
+                         f"got {_short.repr(v)}")
+    return v
+
+
+def _check_decomposed(blob: Any, path: Path) -> dict[str, Any]:
+    """Fields of a format-5 file, type- and consistency-checked (ValueError naming the key)."""
+    bad = f"model file {path}"
+    if not isinstance(blob, dict):
+        raise ValueError(f"{bad} is not a model file: it holds a {type(blob).__name__}, not a dict")
+    missing, extra = sorted(_DECOMPOSED_FIELDS - blob.keys()), sorted(map(str, blob.keys() - _DECOMPOSED_FIELDS))
+    if missing or extra:
+        raise ValueError(f"{bad} (format {DECOMPOSED_FORMAT}): missing fields {missing}, unknown fields {extra}")
+    if blob["kind"] != "pairs":
+        raise ValueError(f"{bad}: kind must be 'pairs', got {_short.repr(blob['kind'])}")
+    if not isinstance(blob["checksum"], str) or not _HEX64.fullmatch(blob["checksum"]):
+        raise ValueError(f"{bad}: checksum must be a str of 64 hex digits (sha256)")
+    names = blob["feature_names"]
+    if (not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names)
+            or len(set(names)) != len(names)):
+        raise ValueError(f"{bad}: feature_names must be a non-empty list of distinct str, got {_short.repr(names)}")
+    unknown = [n for n in names if n not in FEATURE_NAMES and n not in EXTRA_FEATURES]
+    if unknown:
+        raise ValueError(f"{bad}: feature_names has unknown features {_short.repr(unknown)}")
+    knots = blob["knots"]
+    if not isinstance(knots, list) or len(knots) != len(names):
+        raise ValueError(f"{bad}: knots must hold one list per feature ({len(names)})")
+    for n, k in zip(names, knots):
+        _knot_list(k, f"knots of {n!r}", bad)
+    members = blob["members"]
+    if type(members) is not int or not 1 <= members <= MAX_MEMBERS:
+        raise ValueError(f"{bad}: members must be an int in 1..{MAX_MEMBERS}, got {_short.repr(members)}")
+    disp = blob["dispersion"]
+    if type(disp) is not float or not 0.0 <= disp < 1.0:
+        raise ValueError(f"{bad}: dispersion must be a float in [0, 1), got {_short.repr(disp)}")
+    pairs, pk = blob["pairs"], blob["pair_knots"]
+    if not isinstance(pairs, list) or len(pairs) > MAX_PAIRS or not isinstance(pk, list) or len(pk) != len(pairs):
+        raise ValueError(f"{bad}: pairs must be a list of at most {MAX_PAIRS}, with one pair_knots entry each")
+    seen = set()
+    for i, (p, kk) in enumerate(zip(pairs, pk)):
+        if (not isinstance(p, list) or len(p) != 2 or not all(isinstance(x, str) for x in p)
+                or p[0] not in names or p[1] not in names or p[0] == p[1]
+                or names.index(p[0]) > names.index(p[1]) or tuple(p) in seen):
+            raise ValueError(f"{bad}: pairs[{i}] = {_short.repr(p)} must name two distinct features of "
+                             "feature_names in their order, once")
+        seen.add(tuple(p))
+        if not isinstance(kk, list) or len(kk) != 2:
+            raise ValueError(f"{bad}: pair_knots[{i}] must be two knot lists")
+        for axis, n, k in zip("ab", p, kk):
+            _knot_list(k, f"pair_knots[{i}] ({axis}, {n!r})", bad)
+            if not set(np.round(k, 9)).issubset(set(np.round(knots[names.index(n)], 9))):
+                raise ValueError(f"{bad}: pair_knots[{i}] of {n!r} must be among the curve's knots")
+    config = blob["config"]
+    if not isinstance(config, dict):
+        raise ValueError(f"{bad}: config must be a dict, got {type(config).__name__}")
+    try:
+        _check_plain(config, f"{bad}: config")
+    except RecursionError:
+        raise ValueError(f"{bad}: config is nested too deeply") from None
+    state = blob["state_dict"]
+    if not isinstance(state, dict) or not all(isinstance(k, str) for k in state):
+        raise ValueError(f"{bad}: state_dict must be a dict of named tensors")
+    _check_tensors(state, bad)
+    want = {f"curve.{i}": (members, len(k)) for i, k in enumerate(knots)}
+    for i, (ka, kb) in enumerate(pk):
+        want[f"pair.{i}"] = (members, len(ka), len(kb))
+        want[f"support.{i}"] = (len(ka), len(kb))
+    _check_shapes(state, want, path)
+    return {k: blob[k] for k in _DECOMPOSED_FIELDS - {"state_dict"}}
+
+
+def write_decomposed(model, path: str | Path) -> None:
+    """Write a :class:`risk.decomposed.DecomposedRisk` atomically (format 5, checksummed).
+
+    Raises ValueError naming the path if it is a folder, its folder is missing, or it
+    cannot be written."""
+    import os
+    import uuid
+
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"cannot save the model to {path}: it is a directory")
+    if not path.parent.is_dir():
+        raise ValueError(f"cannot save the model to {path}: folder {path.parent} does not exist")
+    state: dict[str, torch.Tensor] = {}
+    for i, c in enumerate(model.curves):
+        state[f"curve.{i}"] = torch.tensor(np.asarray(c, dtype=np.float64))
+    for i, name in enumerate(model.pair_names):
+        _, _, table, support = model.pair_table(name)
+        state[f"pair.{i}"] = torch.tensor(np.asarray(table, dtype=np.float64))
+        state[f"support.{i}"] = torch.tensor(np.asarray(support, dtype=np.float64))
+    blob: dict[str, Any] = {
+        "format": DECOMPOSED_FORMAT,
+        "kind": "pairs",
+        "feature_names": list(model.feature_names),
+        "knots": [[float(x) for x in k] for k in model.knots],
+        "pairs": [list(p) for p in model.pairs],
+        "pair_knots": [[[float(x) for x in model.pair_table(n)[0]], [float(x) for x in model.pair_table(n)[1]]]
+                       for n in model.pair_names],
+        "members": int(model.members),
+        "dispersion": float(model.dispersion),
+        "config": _plain(model.config),
+        "state_dict": state,
+    }
+    blob["checksum"] = _decomposed_checksum(blob)
+    _check_decomposed(blob, path)  # never write what would not load
+    buf = io.BytesIO()
+    torch.save(blob, buf)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(buf.getbuffer())
+            fh.flush()
+            os.fsync(fh.fileno())
+        tmp.replace(path)
+    except OSError as e:
+        raise ValueError(f"cannot save the model to {path}: {e}") from e
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def file_format(path: str | Path) -> int:
+    """The ``format`` a model file declares (read without unpickling); ValueError naming the
+    file if it is missing, not a model file, or declares none."""
+    path = Path(path)
+    try:
+        is_file = path.is_file()
+    except OSError as e:
+        raise ValueError(f"model file {path} cannot be read: {e}") from None
+    if not is_file:
+        raise ValueError(f"model file {path} does not exist or is not a file")
+    declared, _ = scan(path)
+    fmt = declared.get("format") if isinstance(declared, dict) else None
+    if type(fmt) is not int:
+        raise ValueError(f"model file {path} declares no format")
+    return fmt
+
+
+def read_decomposed(path: str | Path, cls):
+    """Read a format-5 file into ``cls`` (:class:`risk.decomposed.DecomposedRisk`): the
+    fields and tensor shapes are checked from data.pkl before torch reads anything, then
+    ``torch.load(weights_only=True)``, the checksum, and the model's own checks (hazards
+    finite and >= 0). ValueError naming the file on any failure."""
+    path = Path(path)
+    bad = f"model file {path}"
+    declared, storages = scan(path)
+    if not isinstance(declared, dict) or declared.get("format") != DECOMPOSED_FORMAT:
+        raise ValueError(f"{bad} is not a format {DECOMPOSED_FORMAT} (decomposed) model file")
+    _check_decomposed(declared, path)
+    _check_own_storages(declared["state_dict"], bad)
+    used = {id(t.storage) for t in declared["state_dict"].values()}
+    if any(id(s) not in used for s in storages.values()):
+        raise ValueError(f"{bad}: data.pkl declares storages that are no state_dict tensor's")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unzipping/unpickling problem means a bad file
+        raise ValueError(f"{bad} is corrupt ({_load_error(e)})") from None
+    fields = _check_decomposed(blob, path)
+    if json.dumps(fields, sort_keys=True) != json.dumps(_check_decomposed(declared, path), sort_keys=True):
+        raise ValueError(f"{bad} is corrupt: torch.load read other fields than its data.pkl declares")
+    got = _decomposed_checksum(blob)
+    if blob["checksum"] != got:
+        raise ValueError(f"{bad} fails its checksum (file {blob['checksum']!r}, content {got!r}): it is corrupt or "
+                         "was modified")
+    st = blob["state_dict"]
+    n = len(blob["pairs"])
+    try:
+        return cls(blob["feature_names"], blob["knots"], [st[f"curve.{i}"].numpy() for i in range(len(blob["knots"]))],
+                   [tuple(p) for p in blob["pairs"]], [tuple(k) for k in blob["pair_knots"]],
+                   [st[f"pair.{i}"].numpy() for i in range(n)], [st[f"support.{i}"].numpy() > 0.5 for i in range(n)],
+                   blob["config"], blob["dispersion"])
+    except ValueError as e:
+        raise ValueError(f"{bad}: {e}") from None

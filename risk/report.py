@@ -74,6 +74,14 @@ class RiskReport:
     def path_risk(self) -> float:
         return path_risk(self.table)
 
+    @property
+    def shares(self) -> dict[str, float]:
+        """Share of the path's -log survival carried by each element: sum_i -log(1 - r_k(i))
+        over the states, divided by the total (all 0 for a path of zero risk)."""
+        h = -np.log1p(-np.clip(self.table, 0.0, 1.0 - 1e-12)).sum(0)
+        s = h.sum()
+        return {n: float(v / s) if s > 0 else 0.0 for n, v in zip(self.element_names, h)}
+
     def as_array(self) -> np.ndarray:
         """(n+1, K+1) array: the element columns followed by the State column."""
         return np.column_stack([self.table, self.state])
@@ -86,6 +94,7 @@ class RiskReport:
         lines = [fmt.format(*heads), fmt.format(*("-" * w for w in widths))]
         lines += [fmt.format(*r) for r in rows]
         lines.append(f"path risk (Eq. 3) = {self.path_risk:.3f}")
+        lines.append("share of -log survival: " + ", ".join(f"{k} {v:.2f}" for k, v in self.shares.items()))
         return "\n".join(lines)
 
     def __str__(self) -> str:

@@ -162,13 +162,13 @@ def test_collect_resume_after_kill_loses_and_duplicates_nothing(tmp_path):
         collect(_tiny(out, eval_trials=5), resume=True, progress=False)
 
 
-@pytest.mark.parametrize("interaction, stop", [(False, False), (True, True)])
+@pytest.mark.parametrize("interaction, stop", [(False, False), (True, True), ("pairs", True)])
 def test_fit_end_to_end_small(tmp_path, interaction, stop):
     cfg = C.load(FitConfig, None, {
         "name": "t", "collect": {"out": str(tmp_path / "trials"), "train_paths": 5, "train_trials": 3,
                                  "eval_paths": 2, "eval_trials": 4, "max_states": 5, "shard_trials": 8,
                                  "workers": 2},
-        "model": {"max_epochs": 5, "patience": 3, "interaction": interaction, "stop": stop},
+        "model": {"max_epochs": 5, "patience": 3, "interaction": interaction, "stop": stop, "members": 3},
     })
     d = main(cfg, out=tmp_path / "run", progress=False)
     m = json.loads((d / "metrics.json").read_text())
@@ -179,19 +179,43 @@ def test_fit_end_to_end_small(tmp_path, interaction, stop):
               "loss.png"):
         assert (d / f).is_file(), f
     hist = json.loads((d / "history.json").read_text())
-    assert set(hist) == {"learned", "additive"}
-    assert [r["epoch"] for r in hist["learned"]] == list(range(1, m["epochs"] + 1))
-    assert min(r["val_nll"] for r in hist["learned"]) == pytest.approx(m["val_nll"], rel=1e-6)
-    from risk.learned import LearnedRisk
+    kind = cfg.model.kind
+    assert m["model"] == kind
+    assert set(hist) == {"learned", "additive", "black_box"} - ({"black_box"} if kind == "mlp" else set()) \
+        - ({"learned"} if kind == "pairs" else set())
+    assert sum(m["shares"].values()) == pytest.approx(1.0)
+    assert m["one_feature_share"] == pytest.approx(sum(m["shares"][n] for n in cfg.feature_names))
+    from risk.learned import LearnedRisk, load_model
 
-    model = LearnedRisk.load(d / "model.pt")
+    model = load_model(d / "model.pt")
     assert model.config["run"]["name"] == "t"
-    assert model.interaction is interaction
+    assert set(m["shares"]) == set(model.element_names)
+    if kind == "pairs":
+        assert model.members == 3 and m["members"] == 3 and m["pairs"] == list(model.pair_names)
+        assert len(m["pair_ranking"]) == 21 and 0 <= m["interval"]["ci"] <= 1 and 0 <= m["interval"]["members_ci"] <= 1
+        assert all(d_["interval_low"] <= d_["interval_high"] for d_ in m["held_out_paths"].values())
+        assert m["black_box"]["one_feature_share"] < 1
+    else:
+        assert [r["epoch"] for r in hist["learned"]] == list(range(1, m["epochs"] + 1))
+        assert min(r["val_nll"] for r in hist["learned"]) == pytest.approx(m["val_nll"], rel=1e-6)
+        assert isinstance(model, LearnedRisk) and model.interaction is interaction
     assert (model.feature_names[-1] == "stop") is stop and len(model.feature_names) == 6 + stop
     txt = (d / "viewpoints.txt").read_text()
-    assert "viewpoint:green" in txt and "path risk (Eq. 3)" in txt
-    assert ("interaction" in txt) is interaction  # the report has a column per element
+    assert "viewpoint:green" in txt and "path risk (Eq. 3)" in txt and "share of -log survival" in txt
+    assert ("interaction" in txt) is (kind == "mlp")  # the report has a column per element
     assert ("stop" in txt) is stop
+
+
+@pytest.mark.parametrize("model, match", [
+    ({"interaction": "tree"}, "model.interaction must be one of"),
+    ({"interaction": "pairs", "members": 0}, "model.members"),
+    ({"interaction": "pairs", "stop": True, "pairs": ["distance:wind"]}, "model.pairs: .*unknown element 'wind'"),
+    ({"interaction": "pairs", "pairs": ["turn:turn"]}, "repeats the element 'turn'"),
+    ({"interaction": "mlp", "pairs": ["distance:turn"]}, "model.pairs is set but"),
+])
+def test_model_kind_settings_are_checked(model, match):
+    with pytest.raises(C.ConfigError, match=match):
+        C.load(FitConfig, None, {"model": model})
 
 
 def test_stop_element_config_and_cause_sets():

@@ -289,7 +289,7 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
         written: one line naming it).
     """
     import envs
-    from risk.learned import LearnedRisk
+    from risk.learned import load_model
 
     with lock.hold(Path(out) if out is not None else resolve(f"runs/{cfg.name}")) as out_dir, \
             atomic.write_errors(out_dir):
@@ -299,7 +299,7 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
         if not model_file.is_file():
             raise ValueError(f"fit_run {cfg.fit_run!r} has no model.pt: run python training/fit_risk.py "
                              "(it writes runs/default, the default fit_run), or set fit_run")
-        model = LearnedRisk.load(model_file)
+        model = load_model(model_file)
         (out_dir / FINISHED).unlink(missing_ok=True)  # an earlier run's finish mark: unfinished until ours
         atomic.write_text(out_dir / "config.yaml", yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
         return _evaluate(cfg, out_dir, scene, model, progress, readme, readme_cmd)

@@ -59,19 +59,29 @@ def loss_curves(path: Path, histories: dict[str, list[dict]]) -> None:
 
 
 def curves(path: Path, model, batch) -> None:
-    """Each learned r_k against its feature, with the hand-set default and the data range."""
+    """Each learned curve r_k against its feature, with the hand-set default, the training
+    states' histogram and (ensemble models) the members' 90% band; each pair element
+    ``j:k`` as a heat map of r over its two features (hatched: no training state there)."""
     names = model.feature_names
+    pairs = tuple(getattr(model, "pair_names", ()))
     f = batch.features[batch.full_mask].numpy()
-    cols = max(3, -(-len(names) // 2))
-    fig, axes = plt.subplots(2, cols, figsize=(4 * cols, 6.5))
-    for ax in axes.ravel()[len(names):]:
+    n = len(names) + len(pairs)
+    cols = 4
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.3 * rows), squeeze=False)
+    for ax in axes.ravel()[n:]:
         ax.set_visible(False)
+    members = [model.member(i) for i in range(model.members)] if getattr(model, "members", 1) > 1 else []
     for k, (ax, name) in enumerate(zip(axes.ravel(), names)):
         lo, hi = np.percentile(f[:, k], [0.5, 99.5]) if len(f) else (0, 1)
         if hi <= lo:
             hi = lo + 1
         x = np.linspace(lo, hi, 200)
         ax.plot(x, model.curve(name)(x), label="learned")
+        if members:
+            band = np.array([m.curve(name)(x) for m in members])
+            ax.fill_between(x, np.quantile(band, 0.05, 0), np.quantile(band, 0.95, 0), alpha=0.3,
+                            label="90% of members")
         if name in risk.DEFAULT_CURVES:  # the extra features (stop) have no hand-set curve
             ax.plot(x, risk.DEFAULT_CURVES[name](x), "--", label="hand-set default")
         ax2 = ax.twinx()
@@ -81,8 +91,21 @@ def curves(path: Path, model, batch) -> None:
         ax.set_ylabel("r_k")
         ax.set_zorder(ax2.get_zorder() + 1)
         ax.patch.set_visible(False)
-    axes.ravel()[0].legend()
-    fig.suptitle("Learned risk curves (grey: feature distribution of training states)")
+    axes.ravel()[0].legend(fontsize=7)
+    mean = model.mean() if pairs else model
+    for ax, name in zip(axes.ravel()[len(names):], pairs):
+        ka, kb, table, support = mean.pair_table(name)
+        r = -np.expm1(-table[0])
+        a, b = name.split(":")
+        im = ax.imshow(np.ma.masked_where(~support, r).T, origin="lower", aspect="auto", cmap="viridis")
+        ax.imshow(np.where(support, np.nan, 0.0).T, origin="lower", aspect="auto", cmap="Greys", alpha=0.25)
+        ax.set_xticks(range(len(ka)), [f"{v:.2g}" for v in ka], fontsize=6, rotation=90)
+        ax.set_yticks(range(len(kb)), [f"{v:.2g}" for v in kb], fontsize=6)
+        ax.set_xlabel(f"{a} [{risk.FEATURE_UNITS.get(a, '1')}]")
+        ax.set_ylabel(f"{b} [{risk.FEATURE_UNITS.get(b, '1')}]")
+        ax.set_title(f"pair {name}: r", fontsize=9)
+        fig.colorbar(im, ax=ax, fraction=0.05)
+    fig.suptitle("Learned risk elements (grey: feature distribution of training states; pairs after purification)")
     fig.tight_layout()
     _save(fig, path)
 
@@ -102,9 +125,13 @@ def viewpoints(out_dir: Path, model, trials, plans: dict) -> None:
         rep = risk.RiskReport.from_table(model.risk(feats), model.element_names)
         fails = trials.fail[sel]
         n = len(sel)
+        interval = ""
+        if getattr(model, "members", 1) > 1:
+            _, lo, hi = model.interval(feats)
+            interval = f"; 90% interval of the members {lo:.3f}-{hi:.3f}"
         texts.append(
             f"{p['family']} (path {pid}, {len(feats)} states; observed failure rate "
-            f"{(fails >= 0).mean():.3f} over {n} trials)\n{rep.to_text()}\n"
+            f"{(fails >= 0).mean():.3f} over {n} trials{interval})\n{rep.to_text()}\n"
         )
         idx = np.arange(len(feats))
         bottom = np.zeros(len(feats))

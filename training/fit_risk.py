@@ -48,6 +48,8 @@ __all__ = ["ModelConfig", "FitConfig", "main", "DEFAULT_CAUSES", "load_plans", "
 
 METRICS = "metrics.json"
 """The file the job writes last: a run folder without it is unfinished."""
+INTERACTIONS = ("pairs", "mlp", "none")
+"""The values of ``model.interaction`` (see :class:`ModelConfig`)."""
 MAX_HIDDEN, MAX_LR, MAX_EPOCHS, MAX_BATCH = 1024, 1.0, 100_000, 10_000_000
 """Upper bounds of the model settings (the configs use 16, 0.02, 300 and 4096): a width whose
 heads would not fit in memory, a step size that can only diverge, a run of days."""
@@ -87,12 +89,28 @@ class ModelConfig:
     """Trials per gradient step."""
     val_fraction: float = 0.2
     """Share of training paths held out for early stopping (split by path, not trial)."""
-    interaction: bool = False
-    """Add the interaction element: a joint head over all six features of a state
-    (``risk.learned``), in every failure's cause set. Off (this default): the paper's
-    product of six one-feature elements. ``configs/fit_risk.yaml`` (the main job) turns it
-    on, chosen by validation likelihood; ``configs/fit_interaction.yaml`` does too, with
-    five times the training paths."""
+    interaction: bool | str = "none"
+    """How the model carries what a product of one-feature curves cannot:
+
+    * ``"pairs"`` (``configs/fit_risk.yaml``, the main job): :class:`risk.decomposed.DecomposedRisk`,
+      one-feature curves plus named pair elements chosen by validation likelihood, purified,
+      with a bootstrap ensemble (``members``) for intervals;
+    * ``"mlp"``: :class:`risk.learned.LearnedRisk` with the black-box joint head over all
+      features (the ``"interaction"`` element), for comparison only (``true`` means this);
+    * ``"none"`` (this default; ``false`` means it): the one-feature MLP curves alone."""
+    members: int = 8
+    """``pairs``: ensemble members (bootstrap refits over training paths), >= 1."""
+    pairs: list[str] | None = None
+    """``pairs``: the pair elements to use (``["distance:stop", ...]``); None chooses them by
+    ranking and validation likelihood (risk.decomposed_fit)."""
+    max_pairs: int = 8
+    """``pairs``: most pair elements the selection keeps."""
+    min_gain: float = 0.002
+    """``pairs``: validation NLL gain [nats per trial] a pair must bring to be kept."""
+    pair_knots: int = 16
+    """``pairs``: knots per pair axis (the distinct lattice values when there are as few)."""
+    smooth: float = 0.001
+    """``pairs``: roughness penalty on the tables' knot hazards."""
     stop: bool = False
     """Add the stop element (``risk.features.STOP``: 1 at a path's last state, where the UAV
     brakes to rest and hovers until settled; the paper's features cannot tell that state
@@ -101,7 +119,33 @@ class ModelConfig:
     any failure. Off (this default): the paper's six; ``configs/fit_risk.yaml`` turns it on
     (docs/learned-risk.md says why)."""
 
+    @property
+    def kind(self) -> str:
+        """``interaction`` as one of ``"pairs"``, ``"mlp"``, ``"none"``."""
+        if isinstance(self.interaction, bool):
+            return "mlp" if self.interaction else "none"
+        return self.interaction
+
+    def decomposed(self, seed: int):
+        """The :class:`risk.decomposed_fit.DecomposedFitConfig` of these settings."""
+        from risk.decomposed_fit import DecomposedFitConfig
+
+        return DecomposedFitConfig(members=self.members, pairs=self.pairs, max_pairs=self.max_pairs,
+                                   min_gain=self.min_gain, pair_knots=self.pair_knots, smooth=self.smooth,
+                                   seed=seed)
+
     def validate(self) -> None:
+        if self.kind not in INTERACTIONS:
+            raise C.ConfigError(f"model.interaction must be one of {list(INTERACTIONS)} (or true/false), "
+                                f"got {C.short_repr(self.interaction)}")
+        if self.members < 1:
+            raise C.ConfigError(f"model.members (ensemble size) must be >= 1, got {self.members}")
+        C.check_at_most(self.members, 256, "model.members")
+        if self.max_pairs < 0 or self.pair_knots < 2 or self.min_gain < 0 or self.smooth < 0:
+            raise C.ConfigError("model.max_pairs must be >= 0, model.pair_knots >= 2, model.min_gain and "
+                                f"model.smooth >= 0; got {self.max_pairs}, {self.pair_knots}, {self.min_gain}, "
+                                f"{self.smooth}")
+        C.check_at_most(self.pair_knots, 64, "model.pair_knots")
         if not 0 < self.val_fraction < 1:
             raise C.ConfigError(f"model.val_fraction must be in (0, 1), got {self.val_fraction}")
         for k in ("hidden", "max_epochs", "patience", "batch_size"):
@@ -141,6 +185,16 @@ class FitConfig:
             if bad or not els:
                 raise C.ConfigError(f"causes.{reason}: unknown or empty elements {C.short_repr(bad)}; known: {known}"
                                     + (" (stop: set model.stop)" if "stop" in bad else ""))
+
+        if self.model.pairs is not None:
+            if self.model.kind != "pairs":
+                raise C.ConfigError(f"model.pairs is set but model.interaction is {self.model.kind!r}, not 'pairs'")
+            from risk.decomposed import check_pairs
+
+            try:
+                check_pairs(self.model.pairs, known)
+            except ValueError as e:
+                raise C.ConfigError(f"model.pairs: {e}") from None
 
     @property
     def feature_names(self) -> tuple[str, ...]:
@@ -258,59 +312,120 @@ def _fit(cfg: FitConfig, out_dir: Path, trial_dir: Path, t0: float, t_collect: f
         "feature_names": list(names),
         "run": C.to_dict(cfg),
     }
-    fit = fit_learned_risk(
-        train_b, val_b, feature_names=names, hidden=cfg.model.hidden, lr=cfg.model.lr,
-        max_epochs=cfg.model.max_epochs, patience=cfg.model.patience, batch_size=cfg.model.batch_size,
-        seed=cfg.seed, config=model_cfg, interaction=cfg.model.interaction,
-    )
+    kind = cfg.model.kind
+    mlp = dict(feature_names=names, hidden=cfg.model.hidden, lr=cfg.model.lr, max_epochs=cfg.model.max_epochs,
+               patience=cfg.model.patience, batch_size=cfg.model.batch_size, seed=cfg.seed)
+    histories: dict[str, list] = {}
+    extra: dict = {}
+    if kind == "pairs":
+        from risk.decomposed_fit import fit_decomposed, path_set
+
+        dfit = fit_decomposed(path_set(train_b, trials.path_id[is_train]), path_set(val_b, trials.path_id[is_val]),
+                              names, cfg.model.decomposed(cfg.seed), config=model_cfg, progress=LOGGER.info)
+        model, train_nll, val_nll, epochs = dfit.model, None, dfit.val_nll, None
+        extra = {"pairs": list(model.pair_names), "members": model.members, "dispersion": model.dispersion, "pair_ranking": dfit.ranking,
+                 "pair_selection": dfit.selection, "curves_val_nll": dfit.curves_val_nll,
+                 "member_val_nll": dfit.member_val_nll, "fit_seconds": dfit.seconds}
+    else:
+        fit = fit_learned_risk(train_b, val_b, config=model_cfg, interaction=kind == "mlp", **mlp)
+        model, train_nll, val_nll, epochs = fit.model, fit.train_nll, fit.val_nll, fit.epochs
+        histories["learned"] = fit.history
     t_fit = time.perf_counter() - t1
-    additive = fit_learned_risk(
-        train_b, val_b, feature_names=names, hidden=cfg.model.hidden, lr=cfg.model.lr,
-        max_epochs=cfg.model.max_epochs, patience=cfg.model.patience, batch_size=cfg.model.batch_size,
-        seed=cfg.seed, objective="additive",
-    )
-    fit.model.save(out_dir / "model.pt")
+    t2 = time.perf_counter()
+    # The comparisons, fitted on the same trials: the black-box joint head (when the model is
+    # not it) and the conventional additive risk.
+    black_box = None
+    if kind != "mlp":
+        black_box = fit_learned_risk(train_b, val_b, interaction=True, **mlp)
+        histories["black_box"] = black_box.history
+    additive = fit_learned_risk(train_b, val_b, objective="additive", **mlp)
+    histories["additive"] = additive.history
+    t_compare = time.perf_counter() - t2
+    model.save(out_dir / "model.pt")
 
     y = eval_b.failed.numpy().astype(float)
     with torch.no_grad():
         pred = {
-            "learned": fit.model.path_risk(eval_b).numpy(),
+            "learned": np.asarray(model.path_risk(eval_b)),
             "default_curves": _default_curve_risk(eval_b),
             "additive": additive.model.additive_path_risk(eval_b).numpy(),
         }
+        if black_box is not None:
+            pred["black_box"] = black_box.model.path_risk(eval_b).numpy()
     eval_pid = trials.path_id[is_eval]
     paths = per_path(eval_pid, pred["learned"], y)
+    eval_rows = {}
     for pid, d in paths.items():
         d["family"] = plans[pid]["family"]
         d["default_curves"] = float(pred["default_curves"][eval_pid == pid].mean())
+        t = int(np.flatnonzero(trials.path_id == pid)[0])
+        eval_rows[pid] = model.rows(None, trials.trial_cells(t), trials.trial_features(t))
+        if getattr(model, "members", 1) > 1:
+            _, d["interval_low"], d["interval_high"] = model.interval(eval_rows[pid])
+            _, d["members_low"], d["members_high"] = model.interval(eval_rows[pid], dispersion=False)
+    # shares of held-out -log survival, every eval trial's commanded path (weighted by trials)
+    weights = {pid: int((eval_pid == pid).sum()) for pid in paths}
+    shares = _shares(model, eval_rows, weights)
     metrics = {
+        "model": kind,
         "ece": ece(pred["learned"], y),
         "brier": brier(pred["learned"], y),
         "brier_default_curves": brier(pred["default_curves"], y),
         "brier_additive": brier(pred["additive"], y),
         "ece_default_curves": ece(pred["default_curves"], y),
         "ece_additive": ece(pred["additive"], y),
-        "train_nll": fit.train_nll,
-        "val_nll": fit.val_nll,
-        "epochs": fit.epochs,
+        "shares": shares,
+        "one_feature_share": risk.one_feature_share(model, shares),
+        "train_nll": train_nll,
+        "val_nll": val_nll,
+        "epochs": epochs,
+        **extra,
         "trials": {"train": int(is_train.sum()), "val": int(is_val.sum()), "eval": int(is_eval.sum())},
         "paths": {"train": int(len(train_ids) - n_val), "val": n_val, "eval": len(paths)},
         "failure_reasons": {r: int((trials.reason == r).sum()) for r in sorted(set(trials.reason)) if r},
-        "seconds": {"collect": t_collect, "fit": t_fit, "total": time.perf_counter() - t0},
+        "seconds": {"collect": t_collect, "fit": t_fit, "compare": t_compare, "total": time.perf_counter() - t0},
         "held_out_paths": paths,
     }
+    if "interval_low" in next(iter(paths.values())):
+        metrics["interval"] = interval_coverage(paths)
+    if black_box is not None:
+        bb_shares = _shares(black_box.model, eval_rows, weights)
+        metrics["black_box"] = {"ece": ece(pred["black_box"], y), "brier": brier(pred["black_box"], y),
+                                "val_nll": black_box.val_nll, "shares": bb_shares,
+                                "one_feature_share": risk.one_feature_share(black_box.model, bb_shares)}
     from training import figures
 
-    histories = {name: [{"epoch": e + 1, "train_nll": float(tr), "val_nll": float(va)} for e, (tr, va) in enumerate(f.history)]
-                 for name, f in (("learned", fit), ("additive", additive))}
+    histories = {name: [{"epoch": e + 1, "train_nll": float(tr), "val_nll": float(va)} for e, (tr, va) in enumerate(h)]
+                 for name, h in histories.items()}
     atomic.write_text(out_dir / "history.json", json.dumps(histories, indent=1))
     figures.loss_curves(out_dir / "loss.png", histories)
     figures.reliability(out_dir / "reliability.png", paths)
-    figures.curves(out_dir / "curves.png", fit.model, train_b)
-    figures.viewpoints(out_dir, fit.model, trials, plans)
+    figures.curves(out_dir / "curves.png", model, train_b)
+    figures.viewpoints(out_dir, model, trials, plans)
     metrics["seconds"]["total"] = time.perf_counter() - t0
     atomic.write_text(out_dir / METRICS, json.dumps(metrics, indent=2))  # last: marks the run finished
     return out_dir
+
+
+def _shares(model, rows: dict, weights: dict) -> dict[str, float]:
+    """:func:`risk.element_shares` over held-out paths, each counted once per trial."""
+    return risk.element_shares(model, list(rows.values()), [weights[p] for p in rows])
+
+
+def interval_coverage(paths: dict) -> dict:
+    """How often the 90% interval of a held-out path meets what was observed: ``ci`` the share
+    of paths whose observed rate's 95% Wilson interval overlaps it (the target), ``plain`` the
+    share whose observed rate lies inside it, the median width and the paths missed; for the
+    model's interval (members and path dispersion) and, prefixed ``members_``, for the
+    members' spread alone."""
+    out = {}
+    for key, lo, hi in (("", "interval_low", "interval_high"), ("members_", "members_low", "members_high")):
+        ci = [d[hi] >= d["ci_low"] and d[lo] <= d["ci_high"] for d in paths.values()]
+        out[key + "ci"] = float(np.mean(ci))
+        out[key + "plain"] = float(np.mean([d[lo] <= d["observed"] <= d[hi] for d in paths.values()]))
+        out[key + "median_width"] = float(np.median([d[hi] - d[lo] for d in paths.values()]))
+        out[key + "missed"] = [int(p) for p, ok in zip(paths, ci) if not ok]
+    return out
 
 
 def parse(argv: list[str] | None = None) -> tuple[FitConfig, Path | None]:
@@ -343,5 +458,5 @@ if __name__ == "__main__":
     except (ValueError, ExecutorError) as e:  # ConfigError, ShardError, bad inputs, an unreachable cluster
         sys.exit(f"error: {e}")
     m = json.loads((d / METRICS).read_text())
-    print(json.dumps({k: m[k] for k in ("ece", "brier", "brier_default_curves", "brier_additive", "trials", "seconds")}))
+    print(json.dumps({k: m[k] for k in ("ece", "brier", "brier_default_curves", "brier_additive", "one_feature_share", "trials", "seconds")}))
     LOGGER.info("wrote %s", d)
