@@ -29,9 +29,6 @@ too. :meth:`LearnedRisk.rows` gives a path's input rows in the model's columns.
 
 from __future__ import annotations
 
-import io
-import os
-import uuid
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -54,6 +51,7 @@ from .model_file import (
     _own_storage,
     _plain,
     read_model_file,
+    write_blob,
 )
 
 __all__ = ["TrialBatch", "LearnedRisk", "trial_log_likelihood", "FitResult", "fit_learned_risk", "load_model"]
@@ -391,23 +389,7 @@ class LearnedRisk(nn.Module):
             "config": _plain(self.config),
         }
         blob["checksum"] = _checksum(blob)
-        # Serialised in memory (the model is small): torch names the archive inside the zip
-        # after the file it writes, and the temporary name would make the bytes differ per save.
-        buf = io.BytesIO()
-        torch.save(blob, buf)
-        # pid + random part: two processes (or threads) saving the same model never share a
-        # temporary file, and a crashed writer's leftover is never picked up by another.
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-        try:
-            with open(tmp, "wb") as fh:
-                fh.write(buf.getbuffer())
-                fh.flush()
-                os.fsync(fh.fileno())  # the data is on disk before the rename makes it the model
-            tmp.replace(path)
-        except OSError as e:
-            raise ValueError(f"cannot save the model to {path}: {e}") from e
-        finally:
-            tmp.unlink(missing_ok=True)  # gone after a successful rename, removed otherwise
+        write_blob(blob, path)
 
     @classmethod
     def load(cls, path: str | Path, expect: Mapping | None = None, *, allow_unchecked: bool = False) -> LearnedRisk:

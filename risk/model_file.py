@@ -445,14 +445,36 @@ def _check_decomposed(blob: Any, path: Path) -> dict[str, Any]:
     return {k: blob[k] for k in _DECOMPOSED_FIELDS - {"state_dict"}}
 
 
+def write_blob(blob: Mapping[str, Any], path: Path) -> None:
+    """``torch.save`` a model blob to ``path`` atomically: serialised in memory (torch names
+    the archive inside the zip after the file it writes, and a temporary name would make the
+    bytes differ per save), written to a temporary name unique to this process and call
+    (``.<name>.<pid>.<random>.tmp``: two savers never share one, a crashed writer's leftover
+    is never picked up), fsynced, renamed onto ``path``; the temporary file is removed on any
+    failure. ValueError naming the path when it cannot be written."""
+    import os
+    import uuid
+
+    buf = io.BytesIO()
+    torch.save(dict(blob), buf)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(buf.getbuffer())
+            fh.flush()
+            os.fsync(fh.fileno())  # the data is on disk before the rename makes it the model
+        tmp.replace(path)
+    except OSError as e:
+        raise ValueError(f"cannot save the model to {path}: {e}") from e
+    finally:
+        tmp.unlink(missing_ok=True)  # gone after a successful rename, removed otherwise
+
+
 def write_decomposed(model, path: str | Path) -> None:
     """Write a :class:`risk.decomposed.DecomposedRisk` atomically (format 5, checksummed).
 
     Raises ValueError naming the path if it is a folder, its folder is missing, or it
     cannot be written."""
-    import os
-    import uuid
-
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"cannot save the model to {path}: it is a directory")
@@ -480,19 +502,7 @@ def write_decomposed(model, path: str | Path) -> None:
     }
     blob["checksum"] = _decomposed_checksum(blob)
     _check_decomposed(blob, path)  # never write what would not load
-    buf = io.BytesIO()
-    torch.save(blob, buf)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(buf.getbuffer())
-            fh.flush()
-            os.fsync(fh.fileno())
-        tmp.replace(path)
-    except OSError as e:
-        raise ValueError(f"cannot save the model to {path}: {e}") from e
-    finally:
-        tmp.unlink(missing_ok=True)
+    write_blob(blob, path)
 
 
 def file_format(path: str | Path) -> int:

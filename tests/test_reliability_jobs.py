@@ -59,7 +59,8 @@ def _held(*lock_files: Path):
     code = ("import fcntl, os, sys, time\n"
             "fds = [os.open(p, os.O_RDWR | os.O_CREAT) for p in sys.argv[1:]]\n"
             "for fd in fds:\n"
-            "    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB); os.write(fd, str(os.getpid()).encode())\n"
+            "    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB); os.ftruncate(fd, 0)\n"
+            "    os.write(fd, str(os.getpid()).encode())  # truncated first: a copied lock may hold a longer pid\n"
             "print('locked', flush=True); time.sleep(120)\n")
     for f in lock_files:
         f.parent.mkdir(parents=True, exist_ok=True)

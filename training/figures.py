@@ -105,7 +105,8 @@ def curves(path: Path, model, batch) -> None:
         ax.set_ylabel(f"{b} [{risk.FEATURE_UNITS.get(b, '1')}]")
         ax.set_title(f"pair {name}: r", fontsize=9)
         fig.colorbar(im, ax=ax, fraction=0.05)
-    fig.suptitle("Learned risk elements (grey: feature distribution of training states; pairs after purification)")
+    fig.suptitle("Learned risk elements (grey: feature distribution of training states; pairs after "
+                 "purification, white where no training state is)")
     fig.tight_layout()
     _save(fig, path)
 
@@ -128,7 +129,8 @@ def viewpoints(out_dir: Path, model, trials, plans: dict) -> None:
         interval = ""
         if getattr(model, "members", 1) > 1:
             _, lo, hi = model.interval(feats)
-            interval = f"; 90% interval of the members {lo:.3f}-{hi:.3f}"
+            _, mlo, mhi = model.interval(feats, dispersion=False)
+            interval = f"; 90% interval {lo:.3f}-{hi:.3f}, of the members alone {mlo:.3f}-{mhi:.3f}"
         texts.append(
             f"{p['family']} (path {pid}, {len(feats)} states; observed failure rate "
             f"{(fails >= 0).mean():.3f} over {n} trials{interval})\n{rep.to_text()}\n"
