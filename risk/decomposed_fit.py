@@ -162,6 +162,12 @@ class _Spec:
     pairs: tuple[tuple[int, int], ...]
     pair_knots: list[tuple[np.ndarray, np.ndarray]]
 
+    @property
+    def offsets(self) -> np.ndarray:
+        """Start of each element's block in the knot vector (curves, then pairs), and the end."""
+        sizes = [len(t) for t in self.knots] + [len(ka) * len(kb) for ka, kb in self.pair_knots]
+        return np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+
 
 class _Data:
     """A PathSet as linear maps of the knot hazards h (all elements' knots, one vector).
@@ -175,10 +181,8 @@ class _Data:
     def __init__(self, ps: PathSet, spec: _Spec):
         self.ps = ps
         n_p, length, _ = ps.feats.shape
-        blocks = [len(t) for t in spec.knots] + [len(ka) * len(kb) for ka, kb in spec.pair_knots]
-        self.offsets = np.concatenate([[0], np.cumsum(blocks)]).astype(int)
+        self.offsets = spec.offsets
         n = int(self.offsets[-1])
-        self.blocks = blocks
         # per element, the (P, L, n_e) interpolation weights, written into one (P, L, N) array
         w_all = np.zeros((n_p, length, n))
         for k, t in enumerate(spec.knots):
@@ -229,8 +233,7 @@ class _Tables(torch.nn.Module):
 
     def __init__(self, spec: _Spec, members: int, init=None, mask=None):
         super().__init__()
-        blocks = [len(t) for t in spec.knots] + [len(ka) * len(kb) for ka, kb in spec.pair_knots]
-        self.offsets = np.concatenate([[0], np.cumsum(blocks)]).astype(int)
+        self.offsets = spec.offsets
         self.n_curve = int(self.offsets[len(spec.knots)])
         n = int(self.offsets[-1])
         theta = np.full((members, n), float(np.log(1e-3)))
@@ -487,8 +490,7 @@ def fit_dispersion(model: DecomposedRisk, paths: PathSet) -> float:
 def _blocks(spec: _Spec, theta: np.ndarray) -> dict:
     """Member 0's log-hazard blocks of a spec by element key (feature index, or (a, b))."""
     keys = list(range(len(spec.knots))) + list(spec.pairs)
-    sizes = [len(t) for t in spec.knots] + [len(ka) * len(kb) for ka, kb in spec.pair_knots]
-    off = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+    off = spec.offsets
     return {k: theta[off[i]:off[i + 1]].copy() for i, k in enumerate(keys)}
 
 
@@ -548,8 +550,7 @@ def fit_decomposed(train: PathSet, val: PathSet, feature_names: Sequence[str], c
             say("pair ranking: " + ", ".join(f"{r['pair']} {r['gain']:+.4f}" for r in ranking[:6]))
             # 3. selection, warm-started from the model so far and the pair's ranking fit
             chosen, cur = [], float(base[0])
-            for i in order:
-                r = ranking[len(selection)]
+            for i, r in zip(order, ranking):  # ranking[j] is candidate order[j]
                 if len(chosen) >= cfg.max_pairs or r["gain"] < cfg.min_gain:
                     break
                 q = cands[i]

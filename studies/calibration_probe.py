@@ -56,7 +56,7 @@ import torch
 
 import envs
 import risk
-from risk.learned import LearnedRisk, fit_learned_risk
+from risk.learned import fit_learned_risk, load_model
 from training.collect_trials import fly_paths, trial_seed
 from training.fit_risk import DEFAULT_CAUSES, load_plans, split_trials, trial_batch
 from training.metrics import brier, ci_gap, ece
@@ -228,7 +228,7 @@ def main() -> None:
                for t, per in results["tasks"].items()
                for m, d in per.items() if d.get("path")]
     masks = list(split_trials(trials, plans, 0, 0.2))  # the split of fit_risk's default run
-    model = LearnedRisk.load(a.model) if Path(a.model).is_file() else None
+    model = load_model(a.model) if Path(a.model).is_file() else None
     out: dict = {"contact_hazards": contact_hazards(ctx, trials.select(masks[0] | masks[1]), results["tasks"], model)}
     own = [(label, path) for label, path, _ in planned if label.endswith("/risk_aware_learned")]
     if (a.onpolicy or a.descents) and not own:

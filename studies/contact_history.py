@@ -31,7 +31,7 @@ from tether_contacts import fly_all  # the script folder is on sys.path
 
 import envs
 import risk
-from risk.learned import LearnedRisk
+from risk.learned import load_model
 from training.collect_trials import trial_seed
 from training.evaluate import planning_model
 from training.shards import load_trials
@@ -110,7 +110,7 @@ def main(task: str = "green", n: int = 200, workers: int = 2, seed: int = 55,
     if not d or not d.get("path"):
         raise ValueError(f"{results} has no risk_aware_learned path for task {task!r}; tasks: {sorted(tasks)}")
     ctx = envs.Scene(envs.load_config()).feature_context
-    model = LearnedRisk.load(model_path) if model_path is not None and Path(model_path).is_file() else None
+    model = load_model(model_path) if model_path is not None and Path(model_path).is_file() else None
     planned = np.asarray(d["path"])
     f_planned = risk.path_features(ctx, planned)
     shared = set(contact_cells(planned, f_planned))

@@ -23,7 +23,7 @@ from collections import Counter
 from pathlib import Path
 
 import envs
-from risk.learned import LearnedRisk
+from risk.learned import LearnedRisk, load_model
 from training import config as C
 from training.evaluate import EvalConfig, _run_rl, planning_model, score_path, task_seeds
 
@@ -59,7 +59,7 @@ def main(task: str, run: str, episodes: int, trials: int, results: Path, model_p
     won = Counter(tuple(map(tuple, e["cells"])) for e in eps if e["success"])
     out: dict = {"task": task, "run": run, "episodes": episodes, "successes": sum(e["success"] for e in eps),
                  "distinct_successful_paths": len(won), "trials": trials}
-    model = LearnedRisk.load(model_path)
+    model = load_model(model_path)
     seeds = task_seeds(scene, task, seed + 1, trials)
     if won:
         path, n = won.most_common(1)[0]

@@ -133,9 +133,9 @@ def main(n_paths: int = 150, workers: int = 2, seed: int = 0, results: Path | No
     ctx = scene.feature_context
     model = None
     if model_path is not None and Path(model_path).is_file():
-        from risk.learned import LearnedRisk
+        from risk.learned import load_model
 
-        model = LearnedRisk.load(model_path)
+        model = load_model(model_path)
     rng = np.random.default_rng(seed)
     goals = list(scene.viewpoint_cells.values())
     conn = scene.cfg.grid.connectivity
