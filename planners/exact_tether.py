@@ -176,6 +176,7 @@ class _TetherSearch:
         self.states: list[TetherState] = []
         self.anchor = np.asarray(tether.anchor, dtype=np.float64)
         self.joint = [e for e in prob.traverse if type(e) is JointFeatureElement]
+        self._static: dict[int, np.ndarray] = {}  # joint costs that read no tether column, per element
         self.traverse = [e for e in prob.traverse if type(e) is not JointFeatureElement]
         self._motion_classes()
 
@@ -219,23 +220,39 @@ class _TetherSearch:
         rows[:, :, 3] = self.motions[None, :, 1]
         rows[:, :, 4] = length[idx, None]
         rows[:, :, 5] = float(n_contacts)
-        flat = rows.reshape(-1, 6)
         for e in self.joint:
-            goal = getattr(e, "goal", None)  # a joint head that reads the stop flag (1 at the goal)
-            if goal is None:
-                r = e.state_risk(flat)
-            else:
-                stop = np.all(self.cells[idx] == np.asarray(goal, np.float64), axis=1).astype(np.float64)
-                r = e.state_risk(np.column_stack([flat, np.repeat(stop, m)]))
-            bad = ~((r >= 0.0) & (r < 1.0))
-            if bad.any():
-                i = int(np.flatnonzero(bad)[0])
-                raise ValueError(
-                    f"risk element {e.name!r} returned {r[i]!r} at state "
-                    f"{tuple(int(v) for v in self.cells[idx[i // m]])}; risk values must lie in [0, 1)"
-                )
-            out += -np.log1p(-r).reshape(nf, m)
+            cols = set(getattr(e, "columns", range(6)))
+            tether = bool(cols & {4, 5})
+            if not tether and id(e) in self._static:  # reads neither the tether nor anything new
+                out += self._static[id(e)]
+                continue
+            moves = bool(cols & {2, 3})
+            # an element that ignores the move is evaluated once per cell, not per motion class
+            sub = rows if moves else rows[:, :1]
+            cost = self._joint_cost(e, sub.reshape(-1, 6), idx, sub.shape[1])
+            cost = np.broadcast_to(cost.reshape(nf, sub.shape[1]), (nf, m))
+            if not tether:
+                self._static[id(e)] = np.array(cost)
+            out += cost
         return out.ravel()
+
+    def _joint_cost(self, e, flat: np.ndarray, idx: np.ndarray, m: int) -> np.ndarray:
+        """``-log(1 - r)`` of joint element ``e`` on (nf * m, 6) rows (+ the stop flag if it
+        reads one); ValueError naming the element and the state for r outside [0, 1)."""
+        goal = getattr(e, "goal", None)  # a joint head that reads the stop flag (1 at the goal)
+        if goal is None:
+            r = e.state_risk(flat)
+        else:
+            stop = np.all(self.cells[idx] == np.asarray(goal, np.float64), axis=1).astype(np.float64)
+            r = e.state_risk(np.column_stack([flat, np.repeat(stop, m)]))
+        bad = ~((r >= 0.0) & (r < 1.0))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"risk element {e.name!r} returned {r[i]!r} at state "
+                f"{tuple(int(v) for v in self.cells[idx[i // m]])}; risk values must lie in [0, 1)"
+            )
+        return -np.log1p(-r)
 
     def intern(self, state: TetherState):
         """(sid, is_new, cost row, joint cost row, last fixed point, fixed point before it,

@@ -389,15 +389,19 @@ class DecomposedRisk:
 
         return r
 
+    def pair_columns(self, name: str) -> tuple[int, int]:
+        """Columns of pair ``name`` in a joint element's rows (:data:`FEATURE_NAMES`, then
+        ``stop`` at column 6)."""
+        return tuple(FEATURE_NAMES.index(n) if n in FEATURE_NAMES else len(FEATURE_NAMES)
+                     for n in split_pair(name))
+
     def pair_fn(self, name: str, width: int):
         """``rows -> r`` of pair element ``name`` (mean model) for (n, width) rows in the
         columns of :data:`FEATURE_NAMES` (+ ``stop`` at column 6): what a
         :class:`risk.JointFeatureElement` calls."""
         mean = self.mean()
         p = mean._pairs[mean.pair_names.index(name)]
-        cols = []
-        for n in split_pair(name):
-            cols.append(FEATURE_NAMES.index(n) if n in FEATURE_NAMES else len(FEATURE_NAMES))
+        cols = self.pair_columns(name)
         if max(cols) >= width:
             raise ValueError(f"pair {name!r} needs column {max(cols)} of the feature rows, which have {width}")
 
@@ -443,7 +447,7 @@ class DecomposedRisk:
         width = len(FEATURE_NAMES) + (STOP in names)
         for n in mean.pair_names:
             els.append(JointFeatureElement(ctx, mean.pair_fn(n, width), name=n,
-                                           goal=goal if STOP in names else None))
+                                           goal=goal if STOP in names else None, columns=mean.pair_columns(n)))
         return els
 
     # -- persistence ------------------------------------------------------------------------

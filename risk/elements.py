@@ -273,17 +273,25 @@ class JointFeatureElement:
     name : str, default "interaction"
     goal : sequence of int, optional
         The task's goal: the rows then end with the stop flag.
+    columns : sequence of int, optional
+        The columns of the rows ``fn`` reads (default: all). A planner may then tabulate the
+        element over fewer arguments (a pair of locale features does not change with the
+        tether or the move); ``fn`` must not depend on the other columns.
     """
 
     category = "traverse"
 
-    def __init__(self, ctx: FeatureContext, fn, name: str = "interaction", goal=None):
+    def __init__(self, ctx: FeatureContext, fn, name: str = "interaction", goal=None, columns=None):
         if not callable(fn):
             raise ValueError(f"JointFeatureElement {name!r}: fn must be callable, got {type(fn).__name__}")
         self.ctx, self.fn, self.name = ctx, fn, name
         self.goal = None if goal is None else tuple(int(v) for v in ctx.grid.check_path(np.asarray([goal]),
                                                                                          r_c=np.inf)[0])
         self.width = len(FEATURE_NAMES) + (self.goal is not None)
+        cols = tuple(range(self.width)) if columns is None else tuple(sorted({int(c) for c in columns}))
+        if not cols or cols[0] < 0 or cols[-1] >= self.width:
+            raise ValueError(f"JointFeatureElement {name!r}: columns must lie in 0..{self.width - 1}, got {columns!r}")
+        self.columns = cols
 
     def __repr__(self) -> str:
         return f"JointFeatureElement({self.name!r})" if self.goal is None else \

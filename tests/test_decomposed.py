@@ -287,3 +287,26 @@ def test_dispersion_is_zero_for_binomial_paths_and_found_when_paths_scatter(tmp_
     assert load_model(tmp_path / "m.pt").dispersion == phi
     with pytest.raises(ValueError, match="dispersion must be"):
         DecomposedRisk(NAMES, [KNOTS[n] for n in NAMES], m.curves, dispersion=1.0)
+
+
+def test_column_aware_tabulation_plans_the_same_as_reading_every_column():
+    """The exact planner tabulates a pair that reads no tether column once, and one that
+    ignores the move once per cell; the plan and its risk equal those of the same elements
+    declared as reading every column."""
+    from planners import ExactTetherPlanner
+
+    m = synthetic_model(seed=6, members=2, pairs=(("distance", "turn"), ("distance", "stop"),
+                                                  ("distance", "tether_length")))
+    rng = np.random.default_rng(8)
+    occ = rng.random((6, 6)) < 0.2
+    occ[0, 0] = occ[5, 5] = False
+    grid = risk.OccupancyGrid(occ)
+    ctx = risk.FeatureContext(grid, anchor=(0.0, 0.0))
+    els = m.elements(ctx, goal=(5, 5))
+    assert [e.columns for e in els[len(NAMES):]] == [(0, 3), (0, 6), (0, 4)]
+    every = els[:len(NAMES)] + [risk.JointFeatureElement(ctx, e.fn, name=e.name, goal=(5, 5)) for e in els[len(NAMES):]]
+    a = ExactTetherPlanner(grid, els).plan((0, 0), (5, 5))
+    b = ExactTetherPlanner(grid, every).plan((0, 0), (5, 5))
+    assert a.risk == b.risk and np.array_equal(a.path, b.path)
+    with pytest.raises(ValueError, match="columns must lie in 0..6"):
+        risk.JointFeatureElement(ctx, els[-1].fn, goal=(5, 5), columns=(0, 9))
