@@ -387,8 +387,10 @@ def _check_decomposed(blob: Any, path: Path) -> dict[str, Any]:
     missing, extra = sorted(_DECOMPOSED_FIELDS - blob.keys()), sorted(map(str, blob.keys() - _DECOMPOSED_FIELDS))
     if missing or extra:
         raise ValueError(f"{bad} (format {DECOMPOSED_FORMAT}): missing fields {missing}, unknown fields {extra}")
-    if blob["kind"] != "pairs":
-        raise ValueError(f"{bad}: kind must be 'pairs', got {_short.repr(blob['kind'])}")
+    from .decomposed import KIND
+
+    if blob["kind"] != KIND:
+        raise ValueError(f"{bad}: kind must be {KIND!r}, got {_short.repr(blob['kind'])}")
     if not isinstance(blob["checksum"], str) or not _HEX64.fullmatch(blob["checksum"]):
         raise ValueError(f"{bad}: checksum must be a str of 64 hex digits (sha256)")
     names = blob["feature_names"]
@@ -489,7 +491,7 @@ def write_decomposed(model, path: str | Path) -> None:
         state[f"support.{i}"] = torch.tensor(np.asarray(support, dtype=np.float64))
     blob: dict[str, Any] = {
         "format": DECOMPOSED_FORMAT,
-        "kind": "pairs",
+        "kind": model.kind,
         "feature_names": list(model.feature_names),
         "knots": [[float(x) for x in k] for k in model.knots],
         "pairs": [list(p) for p in model.pairs],
