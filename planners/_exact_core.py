@@ -9,10 +9,11 @@ Most moves leave the contacts unchanged: that happens exactly when ``risk.TautTe
 neither unwraps (the triangle (previous fixed point, last contact, new cell) is not free)
 nor wraps (the last fixed point sees the new cell). The compiled loop decides this with
 the same compiled line-of-sight tests as ``risk.grid`` (lazily, once per (sid, cell)), and
-reads the traverse cost of (sid, cell) from a per-sid row. Only a move that changes the
-contacts calls back into Python (``numba.objmode``), once per (sid, from, to), or once per
-(sid, to) when the step only unwraps (unwrapping does not depend on where the UAV came
-from): the shared memoising ``TautTether.step`` computes the new contacts, interned.
+reads the traverse cost of (sid, cell) from a per-sid row. A move that may change the
+contacts runs the tether's own compiled step (``risk.tether.tether_step``, the function
+``TautTether.step`` calls), once per (sid, from, to), or once per (sid, to) when the step
+only unwraps (unwrapping does not depend on where the UAV came from). Only a contact
+sequence never met before calls back into Python (``numba.objmode``), for its cost rows.
 """
 
 from __future__ import annotations
@@ -24,17 +25,94 @@ from numba import njit, objmode, types
 from numba.typed import Dict, List
 
 from risk.grid import _segment_free, _triangle_free
+from risk.tether import tether_step
 
 from ._core import CHECK_EVERY, _heap_pop, _sift_up, clock
 
 __all__ = ["exact_tether_dijkstra", "cost_to_go_bound", "ACTIVE"]
 
+_TRIE_KEY = types.UniTuple(types.int64, 4)  # (parent node, contact coordinate codes)
+
 # The Python side of the search in progress (one at a time; see planners.exact_tether).
 ACTIVE: list = []
 
 
-def _resolve(sid: int, u: int, v: int):
-    return ACTIVE[-1].resolve(sid, u, v)
+def _new_sid(contacts: np.ndarray, fixed_len: float):
+    return ACTIVE[-1].add(contacts, fixed_len)
+
+
+@njit(cache=True)
+def _code(x: float) -> int:
+    """Integer key of a contact coordinate: contacts are rounded to 6 decimals
+    (``risk.tether``), so equal coordinates and equal codes are the same thing."""
+    return int(np.rint(x * 1e6))
+
+
+@njit(cache=True)
+def _trie_node(trie, node_sid, contacts) -> int:
+    """Node of the contact sequence ``contacts`` (k, nd) in the trie (made if new)."""
+    node = 0
+    nd = contacts.shape[1]
+    for i in range(contacts.shape[0]):
+        key = (node, _code(contacts[i, 0]), _code(contacts[i, 1]), _code(contacts[i, 2]) if nd == 3 else 0)
+        if key in trie:
+            node = trie[key]
+        else:
+            trie[key] = len(node_sid)
+            node = len(node_sid)
+            node_sid.append(-1)
+    return node
+
+
+@njit(cache=True)
+def _interp(x, knots, nk):
+    """(lo, w) of linear interpolation of ``x`` on ``knots[:nk]``, clamped: the scalar form
+    of ``risk.decomposed.interp_weights``, the same operations in the same order."""
+    xv = min(max(x, knots[0]), knots[nk - 1])
+    if nk == 1:
+        return 0, 0.0
+    i = 0
+    while i < nk and knots[i] <= xv:  # searchsorted(side="right")
+        i += 1
+    lo = min(max(i - 1, 0), nk - 2)
+    w = (xv - knots[lo]) / (knots[lo + 1] - knots[lo])
+    return lo, min(max(w, 0.0), 1.0)
+
+
+@njit(cache=True)
+def packed_cost(x, pk_cols, pk_ka, pk_na, pk_kb, pk_nb, pk_tab):
+    """Sum of ``-log(1 - r)`` over packed curves and pairs at one state's feature values
+    ``x`` (7: the six features + the stop flag). Element p reads column ``pk_cols[p, 0]``
+    (and ``pk_cols[p, 1]`` for a pair; -1 for a curve); its hazard is linear (bilinear) on
+    ``pk_tab[p]``, as ``risk.decomposed.KnotCurve`` and ``PairFunction`` compute it."""
+    total = 0.0
+    for p in range(pk_cols.shape[0]):
+        la, wa = _interp(x[pk_cols[p, 0]], pk_ka[p], pk_na[p])
+        ha = min(la + 1, pk_na[p] - 1)
+        if pk_cols[p, 1] < 0:
+            h = pk_tab[p, la, 0] * (1.0 - wa) + pk_tab[p, ha, 0] * wa
+        else:
+            lb, wb = _interp(x[pk_cols[p, 1]], pk_kb[p], pk_nb[p])
+            hb = min(lb + 1, pk_nb[p] - 1)
+            h = (pk_tab[p, la, lb] * (1 - wa) * (1 - wb) + pk_tab[p, ha, lb] * wa * (1 - wb)
+                 + pk_tab[p, la, hb] * (1 - wa) * wb + pk_tab[p, ha, hb] * wa * wb)
+        r = min(max(-np.expm1(-h), 0.0), 1.0 - 1e-9)
+        total += -np.log1p(-r)
+    return total
+
+
+@njit(cache=True)
+def _lazy_tether_cost(v, cellfeat, cells, last, flen, ncont, res, pk_cols, pk_ka, pk_na, pk_kb, pk_nb, pk_tab):
+    """Packed elements' cost at padded cell ``v`` for one contact sequence: tether length
+    [m] = (fixed length + |cell - last fixed point|) * resolution, contacts = ``ncont``."""
+    x = cellfeat[v].copy()
+    d = 0.0
+    for k in range(cells.shape[1]):
+        e = cells[v, k] - last[k]
+        d += e * e
+    x[4] = (flen + np.sqrt(d)) * res
+    x[5] = float(ncont)
+    return packed_cost(x, pk_cols, pk_ka, pk_na, pk_kb, pk_nb, pk_tab)
 
 
 @njit(cache=True)
@@ -46,21 +124,35 @@ def _grow(a, n):
 
 @njit(cache=True)
 def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goal,
-                          tcost0, last0, prev0, ncont0, max_labels, h, mclass, fidx, jcost0, deadline):
+                          tcost0, conts0, flen0, anchor, max_contacts, max_labels, h, mclass, fidx, jstat, jcost0,
+                          deadline, py_rows, cellfeat, res, pk_cols, pk_ka, pk_na, pk_kb, pk_nb, pk_tab):
     """Label-setting A* (``h`` = consistent lower bound of the cost to go, 0 = Dijkstra); returns (status, goal label, parent, cell, cost, expansions, labels, sids).
 
     Entering cell v by move j after move p, with contacts sid, costs ``loc[v] + act[p, j] +
-    tcost[sid][v] + jcost[sid][fidx[v] * M + mclass[p, j]]``: the joint elements' share,
-    over free cells only (``fidx``: padded cell -> index among the free cells) and M motion
-    classes; all zero without joint elements.
+    tcost[sid][v] + jstat[fidx[v] * M + mclass[p, j]] + jcost[sid][fidx[v] * M + mclass[p, j]]``:
+    ``tcost`` holds the traverse elements and the joint elements that read the tether but
+    not the move, ``jstat`` the joint elements that read no tether column (one table for
+    every sid), ``jcost`` those that read both (empty when there are none), over free cells
+    only (``fidx``: padded cell -> index among the free cells) and M motion classes.
+
+    Elements packed into ``pk_*`` (learned curves and pairs over the tether, see
+    :func:`packed_cost`) add their cost at (sid, v) lazily, the first time the search enters
+    v with contacts sid, from ``cellfeat`` (n, 7: distance, visibility, -, -, -, -, stop
+    flag per padded cell) and the sid's tether.
+
+    A move that may change the contacts runs ``risk.tether.tether_step`` here, compiled;
+    a contact sequence is interned in a trie keyed on its contacts' coordinates, and only a
+    new one calls back into Python (``numba.objmode``) for its cost rows, and only when
+    ``py_rows`` (some element is not packed).
 
     status 0 = goal reached, 1 = unreachable, 2 = more than ``max_labels`` labels,
-    3 = past ``deadline`` (a ``time.perf_counter()`` value; ``inf``: none).
+    3 = past ``deadline`` (a ``time.perf_counter()`` value; ``inf``: none), 4 = more than
+    ``max_contacts`` contacts.
     """
     C = offsets.shape[0]
     B = C + 1
     n = free.shape[0]
-    M = jcost0.shape[0] // max(1, int(free.sum()))
+    M = jstat.shape[0] // max(1, int(free.sum()))
     SMAX = 1 << 20
     # per tether id
     tcost = List()
@@ -69,12 +161,26 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
     prev = List()
     ncont = List()
     jcost = List()
+    conts = List()
+    flen = List()
+    trie = Dict.empty(key_type=_TRIE_KEY, value_type=types.int64)
+    node_sid = List()
+    node_sid.append(-1)  # node 0: no contacts
+    m0 = conts0.shape[0]
     tcost.append(tcost0)
     jcost.append(jcost0)
     stay.append(np.zeros(n, np.int8))
-    last.append(last0)
-    prev.append(prev0)
-    ncont.append(ncont0)
+    last.append(anchor.copy() if m0 == 0 else conts0[m0 - 1].copy())
+    prev.append(anchor.copy() if m0 < 2 else conts0[m0 - 2].copy())
+    ncont.append(m0)
+    conts.append(conts0)
+    flen.append(flen0)
+    lazy = pk_cols.shape[0] > 0
+    tlazy = List()
+    tlazy.append(np.full(n if lazy else 0, np.nan))
+    zrow = np.zeros(n)
+    zj = np.zeros(0)
+    node_sid[_trie_node(trie, node_sid, conts0)] = 0
     trans = Dict.empty(key_type=types.int64, value_type=types.int64)
     trans_v = Dict.empty(key_type=types.int64, value_type=types.int64)  # (sid, to): pure unwraps
     keymap = Dict.empty(key_type=types.int64, value_type=types.int64)
@@ -139,25 +245,47 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
                 elif tk in trans:
                     nsid = trans[tk]
                 else:
-                    with objmode(nsid="int64", isnew="boolean", row="float64[::1]", jrow="float64[::1]",
-                                 la="float64[::1]", pr="float64[::1]", nc="int64", indep="boolean",
-                                 now="float64"):
-                        nsid, isnew, row, jrow, la, pr, nc, indep = _resolve(sid, u, v)
-                        now = time.perf_counter()
-                    if now > deadline:
-                        return 3, -1, l_parent[:nlab], l_cell[:nlab], np.inf, expansions, nlab, len(tcost)
-                    if isnew:
+                    newc, nfl, status, swept = tether_step(occ3, anchor, conts[sid], flen[sid], cells[u], cells[v],
+                                                           step, max_contacts)
+                    if status != 0:
+                        return 4, -1, l_parent[:nlab], l_cell[:nlab], np.inf, expansions, nlab, len(tcost)
+                    node = _trie_node(trie, node_sid, newc)
+                    nsid = node_sid[node]
+                    if nsid < 0:
+                        row, jrow = zrow, zj  # every element packed: nothing per sequence in Python
+                        if py_rows:
+                            with objmode(row="float64[::1]", jrow="float64[::1]", now="float64"):
+                                row, jrow = _new_sid(newc, nfl)
+                                now = time.perf_counter()
+                            if now > deadline:
+                                return 3, -1, l_parent[:nlab], l_cell[:nlab], np.inf, expansions, nlab, len(tcost)
+                        nsid = len(tcost)
+                        tlazy.append(np.full(n if lazy else 0, np.nan))
+                        node_sid[node] = nsid
+                        k = newc.shape[0]
                         tcost.append(row)
                         jcost.append(jrow)
                         stay.append(np.zeros(n, np.int8))
-                        last.append(la)
-                        prev.append(pr)
-                        ncont.append(nc)
-                    if indep:
-                        trans_v[tv] = nsid
-                    else:
+                        last.append(anchor.copy() if k == 0 else newc[k - 1].copy())
+                        prev.append(anchor.copy() if k < 2 else newc[k - 2].copy())
+                        ncont.append(k)
+                        conts.append(newc)
+                        flen.append(nfl)
+                    if swept:
                         trans[tk] = nsid
-            nd = cu + loc[v] + act[pm, j] + tcost[nsid][v] + jcost[nsid][fidx[v] * M + mclass[pm, j]]
+                    else:  # a pure unwrap holds for every previous position
+                        trans_v[tv] = nsid
+            q = fidx[v] * M + mclass[pm, j]
+            nd = cu + loc[v] + act[pm, j] + tcost[nsid][v] + jstat[q]
+            if lazy:
+                lz = tlazy[nsid][v]
+                if lz != lz:  # NaN: first entry into v with these contacts
+                    lz = _lazy_tether_cost(v, cellfeat, cells, last[nsid], flen[nsid], ncont[nsid], res,
+                                           pk_cols, pk_ka, pk_na, pk_kb, pk_nb, pk_tab)
+                    tlazy[nsid][v] = lz
+                nd += lz
+            if jcost[nsid].shape[0]:
+                nd += jcost[nsid][q]
             key = ((v * B + j) * SMAX) + nsid
             if key in keymap:
                 t = keymap[key]

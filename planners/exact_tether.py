@@ -31,11 +31,12 @@ import numpy as np
 from risk import (
     JointFeatureElement,
     LogisticCurve,
-    TetherState,
     TraverseFeatureElement,
     action_length,
     turn_angle,
 )
+
+from risk.decomposed import KnotCurve, PairFunction
 
 from ._exact_core import ACTIVE, cost_to_go_bound, exact_tether_dijkstra
 from ._labels import label_search
@@ -131,22 +132,26 @@ def exact_search(prob: Problem, start, goal, *, max_labels: int, deadline: Deadl
     start, goal = prob.endpoints(start, goal)
     search = _TetherSearch(prob, tether)
     s0 = tether.start(start)
-    _, _, row, jrow, la, pr, nc = search.intern(s0)
+    conts0 = np.array(s0.contacts, dtype=np.float64).reshape(len(s0.contacts), prob.grid.ndim)
+    row, jrow = search.add(conts0, s0.fixed_length)
     c0 = prob.start_cost(start)
     loc, act = prob.locale_cost(prob.locale), prob.action_cost(prob.action)
-    h = cost_to_go_bound(prob.free_pad, prob.offsets, loc + search.traverse_bound(), act.min(axis=0),
-                         prob.flat(goal))
+    h = cost_to_go_bound(prob.free_pad, prob.offsets, loc + search.traverse_bound() + search.static_bound(),
+                         act.min(axis=0), prob.flat(goal))
     deadline.check(name)
     ACTIVE.append(search)
     try:
         status, lab, parent, cell, cost, expansions, labels, sids = exact_tether_dijkstra(
             prob.free_pad, prob.offsets, loc, act,
             np.array(tether.grid._occ3, dtype=np.bool_, order="C"), search.cells, float(tether.step_size),
-            prob.flat(start), prob.flat(goal), row, la, pr, nc, int(max_labels), np.where(np.isfinite(h), h, 0.0),
-            search.motion_class, search.free_index, jrow, deadline.at,
+            prob.flat(start), prob.flat(goal), row, conts0, float(s0.fixed_length), search.anchor,
+            int(tether.max_contacts), int(max_labels), np.where(np.isfinite(h), h, 0.0),
+            search.motion_class, search.free_index, search.jstat, jrow, deadline.at, *search.packed_args(),
         )
     finally:
         ACTIVE.pop()
+    if status == 4:
+        raise ValueError(f"tether formed more than max_contacts={tether.max_contacts} contacts")
     if status == 3:
         raise deadline.error(name, expansions)
     if status == 2:
@@ -166,19 +171,84 @@ def exact_search(prob: Problem, start, goal, *, max_labels: int, deadline: Deadl
 
 
 class _TetherSearch:
-    """Python side of the compiled search: interns contact sequences, computes cost rows."""
+    """Python side of the compiled search: the cost rows of each new contact sequence.
+
+    Joint elements are split by the columns they read (``columns``; all six if they do not
+    say): those reading no tether column are tabulated once per task (``jstat``, per free
+    cell and motion class); those reading the tether but not the move join the per-sequence
+    traverse row (one value per cell); only those reading both get a per-sequence (cell,
+    motion class) row.
+    """
 
     def __init__(self, prob: Problem, tether):
         self.prob, self.tether = prob, tether
         self.cells = np.ascontiguousarray(prob.unflat(np.arange(prob.n_pad)).astype(np.float64))
         self.free = prob.free_pad
         self.ids: dict = {}
-        self.states: list[TetherState] = []
         self.anchor = np.asarray(tether.anchor, dtype=np.float64)
         self.joint = [e for e in prob.traverse if type(e) is JointFeatureElement]
-        self._static: dict[int, np.ndarray] = {}  # joint costs that read no tether column, per element
         self.traverse = [e for e in prob.traverse if type(e) is not JointFeatureElement]
+        reads = {id(e): set(getattr(e, "columns", range(6))) for e in self.joint}
+        self._static = [e for e in self.joint if not reads[id(e)] & {4, 5}]
+        self._per_cell = [e for e in self.joint if reads[id(e)] & {4, 5} and not reads[id(e)] & {2, 3}]
+        self._per_move = [e for e in self.joint if reads[id(e)] & {4, 5} and reads[id(e)] & {2, 3}]
+        self._moves = {id(e): bool(reads[id(e)] & {2, 3}) for e in self.joint}
+        # an element reading the contacts' count but not the tether length costs the same for
+        # every contact sequence of that count: computed once per count
+        self._by_count = {id(e) for e in self.joint if 4 not in reads[id(e)]}
+        self._by_count |= {id(e) for e in self.traverse if e.feature == "tether_contacts"}
+        self._count_cache: dict[tuple[int, int], np.ndarray] = {}
+        self._stop: dict[tuple, np.ndarray] = {}
         self._motion_classes()
+        self.jstat = self._static_table()
+        self._bounded = list(self.traverse)  # every one-feature traverse element, for the A* bound
+        self._pack()
+
+    def _pack(self) -> None:
+        """Move learned tether curves (:class:`risk.decomposed.KnotCurve`) and learned pairs
+        over the tether that ignore the move (:class:`risk.decomposed.PairFunction`) into
+        tables the compiled search evaluates itself, lazily per (contact sequence, cell).
+        ``py_rows``: some element is left whose per-sequence rows Python computes."""
+        packed, goal = [], None
+        for e in list(self.traverse):
+            if type(e) is TraverseFeatureElement and type(e.curve) is KnotCurve:
+                col = 4 if e.feature == "tether_length" else 5
+                packed.append(((col, -1), e.curve.knots, e.curve.knots[:1], e.curve.hazards[:, None]))
+                self.traverse.remove(e)
+        for e in list(self._per_cell):
+            f = e.fn
+            if type(f) is not PairFunction or not set(f.cols) <= {0, 1, 4, 5, 6}:
+                continue
+            if 6 in f.cols:  # reads the stop flag: one goal for every packed element
+                if e.goal is None or (goal is not None and tuple(e.goal) != goal):
+                    continue
+                goal = tuple(e.goal)
+            packed.append((f.cols, f.knots_a, f.knots_b, f.table))
+            self._per_cell.remove(e)
+        self.py_rows = bool(self.traverse or self._per_cell or self._per_move)
+        k = max([max(len(a), len(b)) for _, a, b, _ in packed], default=1)
+        p = len(packed)
+        self.pk_cols = np.full((p, 2), -1, np.int64)
+        self.pk_ka, self.pk_kb = np.zeros((p, k)), np.zeros((p, k))
+        self.pk_na, self.pk_nb = np.ones(p, np.int64), np.ones(p, np.int64)
+        self.pk_tab = np.zeros((p, k, k))
+        for i, (cols, ka, kb, tab) in enumerate(packed):
+            self.pk_cols[i] = cols
+            self.pk_ka[i, : len(ka)], self.pk_na[i] = ka, len(ka)
+            self.pk_kb[i, : len(kb)], self.pk_nb[i] = kb, len(kb)
+            self.pk_tab[i, : tab.shape[0], : tab.shape[1]] = tab
+        self.cellfeat = np.zeros((len(self.cells), 7))
+        if packed:
+            ctx = (self.joint or self._bounded)[0].ctx
+            self.cellfeat[:, 0] = self.prob.to_pad(np.asarray(ctx.distance, float))
+            self.cellfeat[:, 1] = self.prob.to_pad(np.asarray(ctx.visibility, float))
+            if goal is not None:
+                self.cellfeat[self.prob.flat(goal), 6] = 1.0
+
+    def packed_args(self) -> tuple:
+        """The compiled search's packed-element arguments (``py_rows`` ... ``pk_tab``)."""
+        return (self.py_rows, self.cellfeat, float(self.prob.grid.resolution), self.pk_cols, self.pk_ka,
+                self.pk_na, self.pk_kb, self.pk_nb, self.pk_tab)
 
     def _motion_classes(self) -> None:
         """``motion_class[p, j]`` (C+1, C): index into ``motions`` (M, 2) of the distinct
@@ -187,6 +257,7 @@ class _TetherSearch:
         moves, res, c = self.prob.moves, self.prob.grid.resolution, self.prob.C
         self.free_index = np.full(len(self.cells), -1, np.int64)
         self.free_index[self.free] = np.arange(int(self.free.sum()))
+        self._idx = np.flatnonzero(self.free)
         if not self.joint:  # nothing reads the classes: one, so a joint row is one 0 per free cell
             self.motions = np.zeros((1, 2))
             self.motion_class = np.zeros((c + 1, c), np.int64)
@@ -203,38 +274,50 @@ class _TetherSearch:
         self._dist = self.prob.to_pad(np.asarray(ctx.distance, float))[self.free]
         self._vis = self.prob.to_pad(np.asarray(ctx.visibility, float))[self.free]
 
-    def _joint_row(self, length: np.ndarray, n_contacts: int) -> np.ndarray:
-        """Flat (n_free * M) cost ``-log(1 - r)`` of the joint elements at every free cell
-        (``free_index`` order) and motion class, for one contact sequence (``length``:
-        tether length [m] per padded cell)."""
-        m = len(self.motions)
-        idx = np.flatnonzero(self.free)
-        nf = len(idx)
-        out = np.zeros((nf, m))
-        if not self.joint:
-            return out.ravel()
+    def _rows(self, moves: bool, length: np.ndarray | None, n_contacts: int) -> np.ndarray:
+        """(n_free, M or 1, 6) feature rows: every motion class, or the first only for an
+        element that ignores the move; tether columns from ``length`` [m per padded cell]
+        and ``n_contacts`` (0 when None: the element does not read them)."""
+        nf, m = len(self._idx), (len(self.motions) if moves else 1)
         rows = np.empty((nf, m, 6))
         rows[:, :, 0] = self._dist[:, None]
         rows[:, :, 1] = self._vis[:, None]
-        rows[:, :, 2] = self.motions[None, :, 0]
-        rows[:, :, 3] = self.motions[None, :, 1]
-        rows[:, :, 4] = length[idx, None]
+        rows[:, :, 2] = self.motions[None, :m, 0]
+        rows[:, :, 3] = self.motions[None, :m, 1]
+        rows[:, :, 4] = 0.0 if length is None else length[self._idx, None]
         rows[:, :, 5] = float(n_contacts)
-        for e in self.joint:
-            cols = set(getattr(e, "columns", range(6)))
-            tether = bool(cols & {4, 5})
-            if not tether and id(e) in self._static:  # reads neither the tether nor anything new
-                out += self._static[id(e)]
-                continue
-            moves = bool(cols & {2, 3})
-            # an element that ignores the move is evaluated once per cell, not per motion class
-            sub = rows if moves else rows[:, :1]
-            cost = self._joint_cost(e, sub.reshape(-1, 6), idx, sub.shape[1])
-            cost = np.broadcast_to(cost.reshape(nf, sub.shape[1]), (nf, m))
-            if not tether:
-                self._static[id(e)] = np.array(cost)
-            out += cost
-        return out.ravel()
+        return rows
+
+    def _cost(self, e, rows: np.ndarray) -> np.ndarray:
+        """(n_free, M) cost of joint element ``e`` on ``rows`` (n_free, M or 1, 6)."""
+        nf, m = rows.shape[:2]
+        cost = self._joint_cost(e, rows.reshape(-1, 6), self._idx, m).reshape(nf, m)
+        return np.broadcast_to(cost, (nf, len(self.motions)))
+
+    def _static_table(self) -> np.ndarray:
+        """Flat (n_free * M) cost of the joint elements that read no tether column."""
+        out = np.zeros((len(self._idx), len(self.motions)))
+        for e in self._static:
+            out += self._cost(e, self._rows(self._moves[id(e)], None, 0))
+        return np.ascontiguousarray(out.ravel())
+
+    def static_bound(self) -> np.ndarray:
+        """Per padded cell, the least cost of the task-wide joint table over motion classes:
+        what entering the cell costs at least (A* bound only; 0 off the free cells). Joint
+        elements that read the tether add no bound: a purified pair touches 0 along every
+        row and column, so over an unknown tether its least value is 0."""
+        m = len(self.motions)
+        out = np.zeros(len(self.cells))
+        out[self._idx] = self.jstat.reshape(-1, m).min(axis=1) * (1.0 - 1e-9)
+        return out
+
+    def _stop_flags(self, goal) -> np.ndarray:
+        """(n_free,) 1.0 at ``goal``, 0 elsewhere (the stop column of a joint element)."""
+        stop = self._stop.get(tuple(goal))
+        if stop is None:
+            stop = np.all(self.cells[self._idx] == np.asarray(goal, np.float64), axis=1).astype(np.float64)
+            self._stop[tuple(goal)] = stop
+        return stop
 
     def _joint_cost(self, e, flat: np.ndarray, idx: np.ndarray, m: int) -> np.ndarray:
         """``-log(1 - r)`` of joint element ``e`` on (nf * m, 6) rows (+ the stop flag if it
@@ -243,8 +326,7 @@ class _TetherSearch:
         if goal is None:
             r = e.state_risk(flat)
         else:
-            stop = np.all(self.cells[idx] == np.asarray(goal, np.float64), axis=1).astype(np.float64)
-            r = e.state_risk(np.column_stack([flat, np.repeat(stop, m)]))
+            r = e.state_risk(np.column_stack([flat, np.repeat(self._stop_flags(goal), m)]))
         bad = ~((r >= 0.0) & (r < 1.0))
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
@@ -254,67 +336,77 @@ class _TetherSearch:
             )
         return -np.log1p(-r)
 
-    def intern(self, state: TetherState):
-        """(sid, is_new, cost row, joint cost row, last fixed point, fixed point before it,
-        n contacts)."""
-        sid = self.ids.get(state.contacts)
-        if sid is not None:
-            e = np.empty(0)
-            return sid, False, e, e, e, e, 0
-        sid = len(self.states)
-        self.ids[state.contacts] = sid
-        self.states.append(state)
-        cs = state.contacts
+    def _counted(self, e, n_contacts: int, compute) -> np.ndarray:
+        """``compute()``, once per contact count for an element that reads only the count."""
+        if id(e) not in self._by_count:
+            return compute()
+        key = (id(e), n_contacts)
+        if key not in self._count_cache:
+            self._count_cache[key] = compute()
+        return self._count_cache[key]
+
+    def _traverse_cost(self, e, length: np.ndarray, n_contacts: int) -> np.ndarray:
+        """Per padded cell ``-log(1 - r)`` of a one-feature traverse element (0 off the free
+        cells); ValueError naming the element and the state for r outside [0, 1)."""
+        x = length if e.feature == "tether_length" else np.full(len(self.cells), float(n_contacts))
+        r = np.broadcast_to(np.asarray(e.from_features(x), dtype=float), x.shape)
+        bad = self.free & ~((r >= 0.0) & (r < 1.0))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"risk element {e.name!r} returned {r[i]!r} at state "
+                f"{tuple(int(v) for v in self.cells[i])}; risk values must lie in [0, 1)"
+            )
+        return np.where(self.free, -np.log1p(-np.where(self.free, r, 0.0)), 0.0)
+
+    def add(self, contacts: np.ndarray, fixed_length: float) -> tuple[np.ndarray, np.ndarray]:
+        """Cost rows of a new contact sequence ((k, ndim) cell coordinates, in order from the
+        anchor; ``fixed_length``: anchor -> last contact [cells]): (traverse row per padded
+        cell, joint row per (free cell, motion class), empty when no element needs one)."""
+        cs = tuple(tuple(float(v) for v in c) for c in contacts)
+        if cs in self.ids:  # the compiled trie interns first: a repeat is a bug, not a merge
+            raise AssertionError(f"contact sequence {cs} interned twice")
+        self.ids[cs] = len(self.ids)
         last = np.asarray(cs[-1], np.float64) if cs else self.anchor
-        prev = np.asarray(cs[-2], np.float64) if len(cs) >= 2 else self.anchor
-        length = (state.fixed_length + np.linalg.norm(self.cells - last, axis=1)) * self.prob.grid.resolution
+        length = (fixed_length + np.linalg.norm(self.cells - last, axis=1)) * self.prob.grid.resolution
         row = np.zeros(len(self.cells))
         for e in self.traverse:
-            x = length if e.feature == "tether_length" else np.full(len(self.cells), float(len(cs)))
-            r = np.broadcast_to(np.asarray(e.from_features(x), dtype=float), x.shape)
-            bad = self.free & ~((r >= 0.0) & (r < 1.0))
-            if bad.any():
-                i = int(np.flatnonzero(bad)[0])
-                raise ValueError(
-                    f"risk element {e.name!r} returned {r[i]!r} at state "
-                    f"{tuple(int(v) for v in self.cells[i])}; risk values must lie in [0, 1)"
-                )
-            row += np.where(self.free, -np.log1p(-np.where(self.free, r, 0.0)), 0.0)
-        jrow = self._joint_row(length, len(cs))
-        return sid, True, row, jrow, np.ascontiguousarray(last), np.ascontiguousarray(prev), len(cs)
+            row += self._counted(e, len(cs), lambda e=e: self._traverse_cost(e, length, len(cs)))
+        if self._per_cell:
+            rows = None
+            for e in self._per_cell:
+                def cost(e=e):
+                    nonlocal rows
+                    rows = self._rows(False, length, len(cs)) if rows is None else rows
+                    out = np.zeros(len(self.cells))
+                    out[self._idx] = self._cost(e, rows)[:, 0]
+                    return out
+                row += self._counted(e, len(cs), cost)
+        jrow = np.zeros(0)
+        if self._per_move:
+            rows = self._rows(True, length, len(cs))
+            jrow = np.ascontiguousarray(sum(self._cost(e, rows) for e in self._per_move).ravel())
+        return row, jrow
 
     def traverse_bound(self) -> np.ndarray:
         """Per padded cell, a lower bound of the traverse elements' cost at that cell.
 
         The taut tether is at least as long as the straight line anchor -> cell and has
         >= 0 contacts; for an increasing logistic curve the risk is then at least the
-        curve at that bound (otherwise no bound, 0). Used only as the A* cost-to-go bound.
+        curve at that bound, for a curve with ``lower_bound(lo)`` (the least r over
+        ``x >= lo``, e.g. a learned one) that value (otherwise no bound, 0). Used only as the
+        A* cost-to-go bound.
         """
         d = np.linalg.norm(self.cells - self.anchor, axis=1) * self.prob.grid.resolution
         out = np.zeros(len(self.cells))
-        for e in self.traverse:  # a joint element adds cost >= 0: no bound from it, 0
+        for e in self._bounded:  # a joint element adds cost >= 0: no bound from it, 0
             c = e.curve
-            if not isinstance(c, LogisticCurve) or c.width <= 0:
-                continue
             x = d if e.feature == "tether_length" else np.zeros_like(d)
-            r = np.clip(np.asarray(c(x), dtype=float), 0.0, 1.0 - 1e-12)
+            if callable(getattr(c, "lower_bound", None)):  # e.g. a learned risk.decomposed.KnotCurve
+                r = np.clip(np.asarray(c.lower_bound(x), dtype=float), 0.0, 1.0 - 1e-12)
+            elif isinstance(c, LogisticCurve) and c.width > 0:
+                r = np.clip(np.asarray(c(x), dtype=float), 0.0, 1.0 - 1e-12)
+            else:
+                continue
             out += np.where(self.free, -np.log1p(-r), 0.0)
         return out * (1.0 - 1e-9)  # a hair below, so rounding never overestimates
-
-    def resolve(self, sid: int, u: int, v: int):
-        """Tether id after moving from padded cell ``u`` to ``v`` with contacts ``sid``."""
-        st = self.states[sid]
-        cu = tuple(int(c) for c in self.cells[u])
-        here = TetherState(st.contacts, cu, st.fixed_length)
-        cv = tuple(int(c) for c in self.cells[v])
-        nxt = self.tether.step(here, cv)
-        # Pure unwrap (the result is the unwrapped prefix, whose last fixed point sees the new
-        # cell): the wrap sweep, the only part of step() that reads the previous position,
-        # did not run, so the result holds for every previous position.
-        g, stp = self.prob.grid, self.tether.step_size
-        pts = [self.tether.anchor, *st.contacts]
-        k = len(st.contacts)
-        while k and g.triangle_free(pts[k - 1], pts[k], cv, stp):
-            k -= 1
-        indep = nxt.contacts == st.contacts[:k] and g.segment_free(pts[k], cv, stp)
-        return (*self.intern(nxt), bool(indep))

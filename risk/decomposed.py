@@ -164,6 +164,74 @@ def purify(curve_a: np.ndarray, curve_b: np.ndarray, pair: np.ndarray, knots_a, 
     return ca, cb, p
 
 
+class KnotCurve:
+    """One learned curve of the mean model as a callable ``x -> r``: the hazard is linear
+    between ``knots`` and constant outside them, ``r = 1 - exp(-hazard)`` (clipped below 1).
+
+    :meth:`lower_bound` gives the least ``r`` over ``[lo, inf)``, which a planner uses as an
+    A* bound where it knows only a lower bound of the feature (a tether is at least as long
+    as the straight line from the anchor).
+    """
+
+    def __init__(self, knots: np.ndarray, hazards: np.ndarray):
+        self.knots = np.asarray(knots, dtype=float)
+        self.hazards = np.asarray(hazards, dtype=float).reshape(-1)
+        if self.knots.shape != self.hazards.shape or self.knots.ndim != 1 or len(self.knots) == 0:
+            raise ValueError(f"a curve needs one hazard per knot, got {self.knots.shape} knots and "
+                             f"{self.hazards.shape} hazards")
+        # least hazard at or after each knot
+        self._suffix_min = np.minimum.accumulate(self.hazards[::-1])[::-1]
+
+    def _hazard(self, x: np.ndarray) -> np.ndarray:
+        lo, w = interp_weights(x.reshape(-1), self.knots)
+        return _lerp(self.hazards[None], lo, w)[0].reshape(x.shape)
+
+    @staticmethod
+    def _risk(h: np.ndarray):
+        out = (-np.expm1(-h)).clip(0.0, 1.0 - 1e-9)
+        return float(out) if out.ndim == 0 else out
+
+    def __call__(self, x):
+        return self._risk(self._hazard(np.asarray(x, dtype=float)))
+
+    def lower_bound(self, lo):
+        """Least r over ``x >= lo``, elementwise (the hazard is piecewise linear: its least
+        value over ``[lo, inf)`` is at ``lo`` or at a knot after it)."""
+        arr = np.asarray(lo, dtype=float)
+        h = self._hazard(arr)
+        i = np.searchsorted(self.knots, arr, side="right")  # knots strictly above lo: i..
+        after = np.where(i < len(self.knots), self._suffix_min[np.minimum(i, len(self.knots) - 1)], np.inf)
+        return self._risk(np.minimum(h, after))
+
+
+class PairFunction:
+    """One learned pair element of the mean model as a callable ``rows -> r``: the hazard is
+    bilinear on the (knots_a x knots_b) ``table``, clamped outside it, read from columns
+    ``cols`` of the feature rows.
+
+    :meth:`lower_bound` gives the least ``r`` when some columns hold only lower bounds of
+    their features (a planner's A* bound: the tether is at least as long as the straight
+    line, and has at least 0 contacts).
+    """
+
+    def __init__(self, knots_a, knots_b, table, cols: tuple[int, int]):
+        self.knots_a, self.knots_b = np.asarray(knots_a, float), np.asarray(knots_b, float)
+        self.table = np.asarray(table, float)
+        if self.table.shape != (len(self.knots_a), len(self.knots_b)):
+            raise ValueError(f"a pair table needs shape {(len(self.knots_a), len(self.knots_b))}, "
+                             f"got {self.table.shape}")
+        self.cols = (int(cols[0]), int(cols[1]))
+
+    def _hazard(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        la, wa = interp_weights(a.reshape(-1), self.knots_a)
+        lb, wb = interp_weights(b.reshape(-1), self.knots_b)
+        return _bilerp(self.table[None], la, wa, lb, wb)[0].reshape(a.shape)
+
+    def __call__(self, rows) -> np.ndarray:
+        x = np.asarray(rows, dtype=float)
+        return (-np.expm1(-self._hazard(x[:, self.cols[0]], x[:, self.cols[1]]))).clip(0.0, 1.0 - 1e-9)
+
+
 @dataclass
 class _Pair:
     a: int
@@ -379,15 +447,7 @@ class DecomposedRisk:
             raise ValueError(f"model has no curve {name!r}; curves: {self.feature_names}")
         mean = self.mean()
         k = self.feature_names.index(name)
-        t, c = mean.knots[k], mean.curves[k]
-
-        def r(x):
-            arr = np.asarray(x, dtype=float)
-            lo, w = interp_weights(arr.reshape(-1), t)
-            out = (-np.expm1(-_lerp(c, lo, w)[0])).clip(0.0, 1.0 - 1e-9).reshape(arr.shape)
-            return float(out) if out.ndim == 0 else out
-
-        return r
+        return KnotCurve(mean.knots[k], mean.curves[k][0])
 
     def pair_columns(self, name: str) -> tuple[int, int]:
         """Columns of pair ``name`` in a joint element's rows (:data:`FEATURE_NAMES`, then
@@ -405,13 +465,7 @@ class DecomposedRisk:
         if max(cols) >= width:
             raise ValueError(f"pair {name!r} needs column {max(cols)} of the feature rows, which have {width}")
 
-        def fn(rows):
-            x = np.asarray(rows, dtype=float)
-            la, wa = interp_weights(x[:, cols[0]], p.knots_a)
-            lb, wb = interp_weights(x[:, cols[1]], p.knots_b)
-            return (-np.expm1(-_bilerp(p.table, la, wa, lb, wb)[0])).clip(0.0, 1.0 - 1e-9)
-
-        return fn
+        return PairFunction(p.knots_a, p.knots_b, p.table[0], cols)
 
     def rows(self, ctx: FeatureContext | None, path, features=None) -> np.ndarray:
         """(n+1, K) input rows of ``path`` in the columns :attr:`feature_names`."""

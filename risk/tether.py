@@ -33,9 +33,11 @@ from itertools import product
 
 import numpy as np
 
-from .grid import OccupancyGrid
+from numba import njit
 
-__all__ = ["TetherState", "TautTether"]
+from .grid import OccupancyGrid, _segment_free, _triangle_free
+
+__all__ = ["TetherState", "TautTether", "tether_step"]
 
 
 @dataclass(frozen=True)
@@ -80,6 +82,7 @@ class TautTether:
         if a.shape != (grid.ndim,) or not np.all(np.isfinite(a)):
             raise ValueError(f"tether anchor must be {grid.ndim} finite cell coordinates, got {anchor!r}")
         self.anchor = tuple(float(v) for v in a)
+        self._anchor = np.ascontiguousarray(a)
         self.max_contacts = int(max_contacts)
         self.step_size = float(step)
         self._cache: dict[tuple, TetherState] = {}
@@ -95,41 +98,6 @@ class TautTether:
     @staticmethod
     def _dist(a, b) -> float:
         return float(np.linalg.norm(np.asarray(a, float) - np.asarray(b, float)))
-
-    def _find_contact(self, fixed, prev, new) -> tuple[float, ...] | None:
-        """Obstacle corner where the tether from ``fixed`` catches between ``prev`` and ``new``."""
-        f, p, q = (np.asarray(v, float) for v in (fixed, prev, new))
-        lo, hi = 0.0, 1.0  # LOS(fixed, p + t (q - p)) holds at lo (assumed) and fails at hi
-        for _ in range(14):
-            mid = 0.5 * (lo + hi)
-            if self._free(f, p + mid * (q - p)):
-                lo = mid
-            else:
-                hi = mid
-        x_lo, x_hi = p + lo * (q - p), p + hi * (q - p)
-        d = x_hi - f
-        n = max(2, int(np.ceil(np.linalg.norm(d) / (0.25 * self.step_size))) + 1)
-        idx = np.floor(f + np.linspace(0.0, 1.0, n)[:, None] * d + 0.5).astype(np.int64)
-        hit = np.flatnonzero(~self.grid.viable_mask(idx))  # samples in order: the first blocked one
-        if len(hit) == 0 or not self.grid.in_bounds(idx[hit[0]]):
-            return None
-        blocked = idx[hit[0]]
-        corners = blocked + np.asarray(list(product((-0.5, 0.5), repeat=self.grid.ndim)))
-        seg = x_lo - f
-        tt = np.clip(((corners - f) @ seg) / max(float(seg @ seg), 1e-12), 0.0, 1.0)
-        dist = np.linalg.norm(f + tt[:, None] * seg - corners, axis=1)
-        corner = corners[int(np.argmin(dist))]
-        return self._nudge(corner)
-
-    def _nudge(self, corner: np.ndarray) -> tuple[float, ...]:
-        """Push an obstacle corner out of the obstacle, away from its occupied cells."""
-        cells = (corner + np.asarray(list(product((-0.5, 0.5), repeat=self.grid.ndim)))).astype(np.int64)
-        occ = cells[~self.grid.viable_mask(cells)]
-        away = corner - np.mean(occ, axis=0) if len(occ) else np.zeros_like(corner)
-        norm = np.linalg.norm(away)
-        if norm > 0:
-            corner = corner + 0.02 * away / norm
-        return tuple(float(v) for v in np.round(corner, 6))
 
     # -- public API ---------------------------------------------------------------------------
     def start(self, cell) -> TetherState:
@@ -151,28 +119,15 @@ class TautTether:
         hit = self._cache.get(key)
         if hit is not None:
             return hit
-        contacts = list(state.contacts)
-        fixed_len = state.fixed_length
-        # Unwrap: release contacts the tether no longer touches.
-        while contacts and self.grid.triangle_free(
-            self._point(contacts, len(contacts) - 1), contacts[-1], c, self.step_size
-        ):
-            last = contacts.pop()
-            fixed_len -= self._dist(self._point(contacts, len(contacts)), last)
-        # Wrap: catch on obstacles between the last fixed point and the new position.
-        prev = state.position  # the sweep for every wrap starts where the UAV was
-        guard = 0
-        while not self._free(self._point(contacts, len(contacts)), c):
-            fixed = self._point(contacts, len(contacts))
-            sweep_from = prev if self._free(fixed, prev) else fixed
-            contact = self._find_contact(fixed, sweep_from, c)
-            guard += 1
-            if contact is None or contact in contacts or guard > 8:
-                break  # degenerate geometry (e.g. grazing a corner): keep the tether as is
-            contacts.append(contact)
-            fixed_len += self._dist(fixed, contact)
-            if len(contacts) > self.max_contacts:
-                raise ValueError(f"tether formed more than max_contacts={self.max_contacts} contacts")
+        nd = self.grid.ndim
+        cont = np.array(state.contacts, dtype=np.float64).reshape(len(state.contacts), nd)
+        arr, fixed_len, status, _ = tether_step(
+            self.grid._occ3, self._anchor, cont, float(state.fixed_length),
+            np.asarray(state.position, np.float64), np.asarray(c, np.float64), self.step_size, self.max_contacts,
+        )
+        if status:
+            raise ValueError(f"tether formed more than max_contacts={self.max_contacts} contacts")
+        contacts = [tuple(float(v) for v in row) for row in arr]
         out = TetherState(tuple(contacts), c, fixed_len)
         if len(self._cache) > 2_000_000:
             self._cache.clear()
@@ -210,3 +165,171 @@ class TautTether:
     def polyline(self, state: TetherState) -> np.ndarray:
         """(m + 2, ndim) array of cell coordinates: anchor, contacts, UAV."""
         return np.asarray([self.anchor, *state.contacts, state.position], dtype=float)
+
+
+# -- the compiled step: the one implementation, called by TautTether.step and by the exact
+# planner's compiled search (planners._exact_core), so both see the same contacts ---------------
+
+
+@njit(cache=True)
+def _norm(v) -> float:
+    """sqrt(v . v) through BLAS, as numpy.linalg.norm computes it (bit-identical lengths)."""
+    return np.sqrt(np.dot(v, v))
+
+
+@njit(cache=True)
+def _viable(occ, c) -> bool:
+    """Cell ``c`` (int array, 2 or 3 coordinates) inside the grid and free."""
+    sx, sy, sz = occ.shape
+    iz = c[2] if c.shape[0] == 3 else 0
+    if c[0] < 0 or c[1] < 0 or iz < 0 or c[0] >= sx or c[1] >= sy or iz >= sz:
+        return False
+    return not occ[c[0], c[1], iz]
+
+
+@njit(cache=True)
+def _corner_offsets(nd: int) -> np.ndarray:
+    """The 2^nd corner offsets (+-0.5 per axis) of a cell, last axis fastest."""
+    out = np.empty((1 << nd, nd))
+    for i in range(1 << nd):
+        for k in range(nd):
+            out[i, k] = 0.5 if (i >> (nd - 1 - k)) & 1 else -0.5
+    return out
+
+
+@njit(cache=True)
+def _nudge(occ, corner):
+    """Push an obstacle corner 0.02 cell out of the obstacle, away from the mean of its
+    occupied (or outside) cells; rounded to 6 decimals (a discrete set of contacts)."""
+    nd = corner.shape[0]
+    offs = _corner_offsets(nd)
+    acc = np.zeros(nd)
+    count = 0
+    cell = np.empty(nd, np.int64)
+    for i in range(offs.shape[0]):
+        for k in range(nd):
+            cell[k] = int(corner[k] + offs[i, k])  # exact: corners are half-integers
+        if not _viable(occ, cell):
+            for k in range(nd):
+                acc[k] += cell[k]
+            count += 1
+    out = corner.copy()
+    if count:
+        away = corner - acc / count
+        norm = _norm(away)
+        if norm > 0:
+            out = corner + 0.02 * away / norm
+    return np.rint(out * 1e6) / 1e6
+
+
+@njit(cache=True)
+def _find_contact(occ, f, p, q, step):
+    """(found, contact): the obstacle corner where the tether from fixed point ``f`` catches
+    while the UAV sweeps from ``p`` to ``q`` (see the module docstring)."""
+    nd = f.shape[0]
+    lo, hi = 0.0, 1.0  # LOS(f, p + t (q - p)) holds at lo (assumed) and fails at hi
+    for _ in range(14):
+        mid = 0.5 * (lo + hi)
+        if _segment_free(occ, f, p + mid * (q - p), step):
+            lo = mid
+        else:
+            hi = mid
+    x_lo = p + lo * (q - p)
+    d = (p + hi * (q - p)) - f
+    n = max(2, int(np.ceil(_norm(d) / (0.25 * step))) + 1)
+    dt = 1.0 / (n - 1)
+    idx = np.empty(nd, np.int64)
+    hit = False
+    for i in range(n):  # samples of f -> x_hi in order: the first blocked one
+        t = 1.0 if i == n - 1 else i * dt
+        for k in range(nd):
+            idx[k] = int(np.floor(f[k] + t * d[k] + 0.5))
+        if not _viable(occ, idx):
+            hit = True
+            break
+    if not hit:
+        return False, np.zeros(nd)
+    sx, sy, sz = occ.shape
+    iz = idx[2] if nd == 3 else 0
+    if idx[0] < 0 or idx[1] < 0 or iz < 0 or idx[0] >= sx or idx[1] >= sy or iz >= sz:
+        return False, np.zeros(nd)  # left the grid: no obstacle to catch on
+    offs = _corner_offsets(nd)
+    seg = x_lo - f
+    ss = 0.0
+    for k in range(nd):
+        ss += seg[k] * seg[k]
+    ss = max(ss, 1e-12)
+    best, arg = np.inf, 0
+    for i in range(offs.shape[0]):
+        dot = 0.0
+        for k in range(nd):
+            dot += (idx[k] + offs[i, k] - f[k]) * seg[k]
+        tt = min(max(dot / ss, 0.0), 1.0)
+        dist = 0.0
+        for k in range(nd):
+            e = f[k] + tt * seg[k] - (idx[k] + offs[i, k])
+            dist += e * e
+        dist = np.sqrt(dist)
+        if dist < best:
+            best, arg = dist, i
+    corner = np.empty(nd)
+    for k in range(nd):
+        corner[k] = idx[k] + offs[arg, k]
+    return True, _nudge(occ, corner)
+
+
+@njit(cache=True)
+def tether_step(occ, anchor, contacts, fixed_len, prev, new, step, max_contacts):
+    """One move of the taut tether: (contacts (k, nd), fixed length [cells], status, swept).
+
+    ``occ``: the grid's 3D occupancy (:attr:`risk.grid.OccupancyGrid._occ3`); ``anchor``,
+    ``prev`` (the UAV's previous cell), ``new`` (its new cell): cell coordinates;
+    ``contacts`` (m, nd) and ``fixed_len`` (anchor -> last contact, cells): the state before
+    the move. Unwraps contacts whose triangle is free, then wraps while the last fixed
+    point cannot see ``new`` (at most 8 wraps per move; a degenerate catch keeps the tether
+    as is). status 1: more than ``max_contacts`` contacts. ``swept``: the wrap sweep ran (the
+    unwrapped tether could not see ``new``); when False the result does not depend on
+    ``prev``, so it holds for every previous position.
+    """
+    m, nd = contacts.shape
+    buf = np.empty((m + 9, nd))
+    buf[:m] = contacts
+    k = m
+    # Unwrap: release contacts the tether no longer touches.
+    while k > 0:
+        a = anchor if k == 1 else buf[k - 2]
+        if not _triangle_free(occ, a, buf[k - 1], new, step):
+            break
+        k -= 1
+        fixed_len -= _norm(a - buf[k])
+    # Wrap: catch on obstacles between the last fixed point and the new position.
+    guard = 0
+    swept = False
+    while True:
+        fixed = (anchor if k == 0 else buf[k - 1]).copy()
+        if _segment_free(occ, fixed, new, step):
+            break
+        swept = True
+        sweep_from = prev if _segment_free(occ, fixed, prev, step) else fixed
+        found, contact = _find_contact(occ, fixed, sweep_from, new, step)
+        guard += 1
+        if not found or guard > 8:
+            break
+        seen = False
+        for j in range(k):
+            same = True
+            for c in range(nd):
+                if buf[j, c] != contact[c]:
+                    same = False
+                    break
+            if same:
+                seen = True
+                break
+        if seen:
+            break  # degenerate geometry (e.g. grazing a corner): keep the tether as is
+        buf[k] = contact
+        k += 1
+        fixed_len += _norm(fixed - contact)
+        if k > max_contacts:
+            return buf[:k].copy(), fixed_len, 1, swept
+    return buf[:k].copy(), fixed_len, 0, swept

@@ -1,0 +1,155 @@
+"""Planning on the learned model (issue 29): the compiled tether step, the packed learned
+elements of the exact search, and their agreement with the elements' own values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import risk
+from planners import ExactTetherPlanner
+from planners._exact_core import packed_cost
+from risk.decomposed import DecomposedRisk, KnotCurve, PairFunction
+from tests.test_decomposed import KNOTS, NAMES
+from tests.test_planners import brute_min, check_plan
+
+TETHER_PAIRS = (("distance", "tether_length"), ("tether_length", "tether_contacts"),
+                ("visibility", "tether_contacts"), ("distance", "stop"), ("distance", "turn"))
+
+
+def tether_model(seed=0, members=2, scale=0.3):
+    """Curves and pairs with tether columns, large enough that the tether changes the plan."""
+    rng = np.random.default_rng(seed)
+    curves = [rng.uniform(0, scale, (members, len(KNOTS[n]))) for n in NAMES]
+    pk = [(np.asarray(KNOTS[a]), np.asarray(KNOTS[b])) for a, b in TETHER_PAIRS]
+    tabs = [rng.uniform(0, scale, (members, len(a), len(b))) for a, b in pk]
+    return DecomposedRisk(NAMES, [KNOTS[n] for n in NAMES], curves, TETHER_PAIRS, pk, tabs).purified()
+
+
+class _Opaque:
+    """The same function without its type: the search cannot pack it and asks Python."""
+
+    def __init__(self, f):
+        self.f = f
+
+    def __call__(self, x):
+        return self.f(x)
+
+
+def _unpacked(elements):
+    out = []
+    for e in elements:
+        if isinstance(getattr(e, "curve", None), KnotCurve) and e.category == "traverse":
+            e = type(e)(e.feature, e.ctx, curve=_Opaque(e.curve), name=e.name)
+        elif isinstance(getattr(e, "fn", None), PairFunction):
+            e = risk.JointFeatureElement(e.ctx, _Opaque(e.fn), name=e.name, goal=e.goal, columns=e.columns)
+        out.append(e)
+    return out
+
+
+@given(st.integers(0, 2**31 - 1))
+@settings(max_examples=40, deadline=None)
+def test_packed_cost_is_the_elements_own_cost(seed):
+    """What the compiled search adds for a packed curve or pair is -log(1 - r) of the
+    element's own value, on rows inside and outside the knots."""
+    rng = np.random.default_rng(seed)
+    m = tether_model(seed=int(rng.integers(1000)))
+    mean = m.mean()
+    x = np.column_stack([rng.uniform(-0.5, 3, 30), rng.uniform(-0.2, 1.2, 30), rng.uniform(0, 2, 30),
+                         rng.uniform(0, 3.5, 30), rng.uniform(-1, 8, 30), rng.integers(0, 4, 30),
+                         rng.integers(0, 2, 30)]).astype(float)
+    for name in mean.pair_names:
+        f = mean.pair_fn(name, 7)
+        pk = (np.array([f.cols]), f.knots_a[None], np.array([len(f.knots_a)]), f.knots_b[None],
+              np.array([len(f.knots_b)]), f.table[None])
+        got = np.array([packed_cost(row, *pk) for row in x])
+        np.testing.assert_allclose(got, -np.log1p(-f(x)), rtol=0, atol=1e-15)
+    for col, name in ((4, "tether_length"), (5, "tether_contacts")):
+        c = mean.curve(name)
+        pk = (np.array([[col, -1]]), c.knots[None], np.array([len(c.knots)]), c.knots[None, :1], np.array([1]),
+              c.hazards[None, :, None])
+        got = np.array([packed_cost(row, *pk) for row in x])
+        np.testing.assert_allclose(got, -np.log1p(-c(x[:, col])), rtol=0, atol=1e-15)
+
+
+def test_exact_search_on_learned_tether_pairs_is_the_brute_force_minimum():
+    """Curves and pairs that read the tether length and contacts (packed, evaluated in the
+    compiled search): the exact planner's risk is the brute-force minimum, and equals the
+    plan of the same elements left to Python."""
+    rng = np.random.default_rng(11)
+    seen_wraps = 0
+    for trial in range(8):
+        m = tether_model(seed=trial)
+        occ = rng.random((4, 4)) < 0.3
+        occ[0, 0] = occ[3, 3] = False
+        grid = risk.OccupancyGrid(occ)
+        ctx = risk.FeatureContext(grid, anchor=(0.0, 0.0))
+        els = m.elements(ctx, goal=(3, 3))
+        best = brute_min(grid, els, (0, 0), (3, 3), 4)
+        if best is None:
+            continue
+        plan = ExactTetherPlanner(grid, els, 4).plan((0, 0), (3, 3))
+        check_plan(plan, grid, els, (0, 0), (3, 3))
+        assert plan.risk == pytest.approx(best, abs=1e-12)
+        slow = ExactTetherPlanner(grid, _unpacked(els), 4).plan((0, 0), (3, 3))
+        assert slow.risk == pytest.approx(plan.risk, abs=1e-12)
+        seen_wraps += int(risk.path_features(ctx, plan.path)[:, 5].max() > 0 or "1 distinct" not in plan.note)
+    assert seen_wraps, "no instance made the tether wrap: the test checks nothing about contacts"
+
+
+def test_packed_and_python_rows_agree_in_3d_with_many_contact_sequences():
+    """A 3D scene with pillars: the packed search and the Python-row search find the same
+    risk, and the search met several contact sequences."""
+    occ = np.zeros((7, 7, 3), bool)
+    occ[2, 1:6, :2] = True
+    occ[4, 0:4, :] = True
+    occ[4, 5:7, 1:] = True
+    grid = risk.OccupancyGrid(occ)
+    ctx = risk.FeatureContext(grid, anchor=(0.0, 0.0, 0.0))
+    m = tether_model(seed=3, scale=0.05)
+    els = m.elements(ctx, goal=(6, 6, 0))
+    fast = ExactTetherPlanner(grid, els, 26).plan((0, 0, 0), (6, 6, 0))
+    slow = ExactTetherPlanner(grid, _unpacked(els), 26).plan((0, 0, 0), (6, 6, 0))
+    check_plan(fast, grid, els, (0, 0, 0), (6, 6, 0))
+    assert fast.risk == pytest.approx(slow.risk, abs=1e-12)
+    assert int(fast.note.rsplit("; ", 1)[1].split()[0]) > 1
+    # the first search packed every learned element, the second none of the tether ones
+    from planners._problem import Problem
+    from planners.exact_tether import _fast_tether, _TetherSearch
+
+    for e, packed in ((els, True), (_unpacked(els), False)):
+        prob = Problem(grid, e, 26)
+        search = _TetherSearch(prob, _fast_tether(prob))
+        assert search.py_rows is not packed and len(search.pk_cols) == (5 if packed else 0)  # 2 curves + 3 tether pairs
+
+
+def test_compiled_tether_step_is_the_tether_of_the_features():
+    """risk.tether.tether_step (what the search calls) gives the contacts TautTether.step
+    gives along random walks, which path_features reads."""
+    from risk.grid import neighbour_moves
+    from risk.tether import TautTether, tether_step
+
+    occ = np.zeros((9, 9, 4), bool)
+    occ[3, 2:7, :3] = True
+    occ[6, 0:5, :] = True
+    grid = risk.OccupancyGrid(occ)
+    t = TautTether(grid, anchor=(0.0, 0.0, 0.0))
+    rng = np.random.default_rng(0)
+    moves = neighbour_moves(3, 26)
+    wraps = 0
+    for _ in range(30):
+        c = (0, 0, 0)
+        s = t.start(c)
+        for _ in range(25):
+            nxt = [tuple(np.add(c, mv)) for mv in moves if grid.is_viable(np.add(c, mv))]
+            new = nxt[rng.integers(len(nxt))]
+            cont = np.array(s.contacts, float).reshape(len(s.contacts), 3)
+            arr, fl, status, _ = tether_step(grid._occ3, np.zeros(3), cont, s.fixed_length, np.array(c, float),
+                                             np.array(new, float), t.step_size, t.max_contacts)
+            s = t.step(s, new)
+            assert status == 0 and tuple(map(tuple, arr.tolist())) == s.contacts and fl == s.fixed_length
+            wraps += s.n_contacts > 0
+            c = new
+    assert wraps > 20
