@@ -1,6 +1,11 @@
-"""Planner benchmark: RiskAwarePlanner vs Alg. 1, a 30^3 instance, exact tether mode, scipy.
+"""Planner benchmark: RiskAwarePlanner vs Alg. 1, a 30^3 instance, exact tether mode, scipy,
+and the exact tether-aware search on the learned model in both project scenes.
 
 Run ``python benchmarks/bench_planner.py``; the last printed line is one JSON object.
+``--model`` (default ``runs/default/model.pt``, the main job's): the learned case plans every
+task (viewpoint) of ``configs/staircase.yaml`` and ``configs/stairwell_wide.yaml`` with it
+and, beside it, with the hand-set curves (``learned`` in the JSON; target <= 2 s per task,
+issue 29). Without that file the case is skipped and the JSON says so.
 
 Why numba for the hot loop: the directional-component Dijkstra needs a decrease-key heap
 over (cell, incoming move) and a per-relaxation cost lookup ``loc[v] + act[prev, move]``.
@@ -18,6 +23,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
@@ -153,8 +159,48 @@ def main(alg1_grid: int = 32) -> dict:
     return out
 
 
+SCENES = ("configs/staircase.yaml", "configs/stairwell_wide.yaml")
+LEARNED_TARGET_S = 2.0
+
+
+def learned_case(model_path: Path, repeat: int = 3) -> dict:
+    """Exact tether-aware planning time per task [s] (best of ``repeat``, after a warm-up
+    plan of each scene) with the learned model and with the hand-set curves."""
+    import envs
+    from envs.config import resolve_config
+    from risk.learned import load_model
+
+    if not model_path.is_file():
+        return {"skipped": f"no model at {model_path} (run python training/fit_risk.py)"}
+    model = load_model(model_path)
+    out: dict = {"model": str(model_path), "target_seconds": LEARNED_TARGET_S, "tasks": {}}
+    for sc in SCENES:
+        scene = envs.Scene(envs.load_config(resolve_config(sc)))
+        ctx, conn = scene.feature_context, scene.cfg.grid.connectivity
+        for task, goal in scene.viewpoint_cells.items():
+            row = {}
+            for kind, els in (("learned", model.elements(ctx, goal=goal)), ("handset", risk.paper_elements(ctx))):
+                planner = RiskAwarePlanner(ctx.grid, els, conn, traverse="exact")
+                planner.plan(scene.start_cell, goal)  # warm-up: numba's compiled code loaded
+                plan, sec = timed(lambda: planner.plan(scene.start_cell, goal), repeat=repeat)
+                row.update({f"{kind}_seconds": sec, f"{kind}_risk": plan.risk, f"{kind}_labels": plan.labels})
+            out["tasks"][f"{Path(sc).stem}:{task}"] = row
+            print(f"{Path(sc).stem}:{task}: learned {row['learned_seconds']:.2f} s, "
+                  f"hand-set {row['handset_seconds']:.2f} s", file=sys.stderr)
+    worst = max(r["learned_seconds"] for r in out["tasks"].values())
+    out.update(learned_max_seconds=worst, meets_target=bool(worst <= LEARNED_TARGET_S),
+               ratio_learned_vs_handset_max=max(r["learned_seconds"] / r["handset_seconds"]
+                                                for r in out["tasks"].values()))
+    return out
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--alg1-grid", type=int, default=32, help="side of the 2D grid of the Alg. 1 comparison")
+    ap.add_argument("--model", type=Path, default=Path("runs/default/model.pt"),
+                    help="learned model file of the learned case (default: the main job's)")
+    ap.add_argument("--only-learned", action="store_true", help="run only the learned case")
     args = ap.parse_args()
-    print(json.dumps(main(args.alg1_grid)))
+    res = {} if args.only_learned else main(args.alg1_grid)
+    res["learned"] = learned_case(args.model)
+    print(json.dumps(res))

@@ -21,6 +21,12 @@ prediction is inside the CI and within 0.03 of it (``training.evaluate``'s toler
 the counts of such paths. Prints the result as one JSON line, writes it to
 ``OUT/transfer.json`` and a figure of predicted vs observed risk to ``OUT/transfer.png``.
 
+``--planners`` scores the paths the planners pick instead (issue 29): every viewpoint of the
+scene planned from its start by each of :data:`PLANNERS` (the learned ones on the model, the
+pessimistic one with ``--kappa``), each flown ``--trials`` times with the viewpoint's trial
+seeds (the same for every planner); ``per_path`` rows carry ``task`` and ``family`` (the
+planner) and ``planners`` counts, per planner, the paths inside the CI / within tolerance.
+
 ``--free-width`` also refits the model with one more element beyond its own, the free
 width (:func:`risk.features.free_width_field`: the narrowest free width [m] through a cell,
 which the simulator's gap turbulence depends on and no paper feature sees), and scores it
@@ -54,6 +60,7 @@ import torch
 
 import envs
 import risk
+from risk.decomposed import check_kappa
 from risk.features import FREE_WIDTH
 from risk.learned import LearnedRisk, fit_learned_risk, load_model
 from training import atomic
@@ -83,6 +90,9 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--workers", type=int, default=0, help="simulator processes (0 = cores)")
     ap.add_argument("--seed", type=int, default=0, help="seeds the paths and the trials")
     ap.add_argument("--out", default="runs/transfer", help="output folder")
+    ap.add_argument("--planners", action="store_true",
+                    help="score the paths the planners pick (every viewpoint x PLANNERS) instead of held-out paths")
+    ap.add_argument("--kappa", type=float, default=1.0, help="--planners: kappa of risk_aware_pessimistic")
     ap.add_argument("--free-width", action="store_true",
                     help="also refit the model with a seventh element, the free width, on its own training trials")
     return ap.parse_args(argv)
@@ -97,10 +107,39 @@ def check_args(a: argparse.Namespace) -> tuple[Path, Any]:
     if not scene.is_file():
         raise ValueError(f"--scene: scene file {scene} does not exist")
     model = load_model(resolve(a.model))  # ValueError: "model file ... does not exist"
+    if a.planners and a.free_width:
+        raise ValueError("--planners and --free-width: the free-width refit is scored on held-out paths; "
+                         "run them separately")
+    try:
+        check_kappa(a.kappa)
+    except ValueError as e:
+        raise ValueError(f"--kappa: {e}") from None
     if a.free_width and not isinstance(model, LearnedRisk):
         raise ValueError(f"--free-width refits a LearnedRisk model (model.interaction mlp or none); {a.model} is a "
                          f"{type(model).__name__} (curves and pair elements): leave --free-width out")
     return scene, model
+
+
+PLANNERS = ("risk_aware_learned", "risk_aware_pessimistic", "risk_aware_default", "additive", "shortest")
+"""The planners of ``--planners`` (``training.evaluate``'s planner methods)."""
+
+
+def planned_paths(scene: Path, physics: str | None, model, kappa: float) -> list[dict]:
+    """Every viewpoint of ``scene`` planned from its start by each of :data:`PLANNERS` (the
+    learned ones with ``model``), in the scene's grid under the simulator overlay
+    ``physics``. ``path_id`` is the viewpoint's index, so every planner's path to a viewpoint
+    is flown with the same trial seeds."""
+    from training.evaluate import _plan
+
+    overlay = None if physics is None else resolve(str(physics))
+    sc = envs.Scene(envs.load_config(resolve(str(scene)), overlay=overlay))
+    plans = []
+    for i, (task, goal) in enumerate(sc.viewpoint_cells.items()):
+        for method in PLANNERS:
+            cells, secs = _plan(method, sc, model, sc.start_cell, goal, kappa)
+            plans.append({"path_id": i, "task": task, "family": method, "cells": np.asarray(cells),
+                          "plan_seconds": secs})
+    return plans
 
 
 def held_out_paths(scene: Path, n: int, seed: int) -> list[dict]:
@@ -272,6 +311,7 @@ def path_rows(plans: list[dict], pred: dict[str, np.ndarray], failed: np.ndarray
     fw = ci_checks(pred[FREE_WIDTH], failed) if FREE_WIDTH in pred else None
     for i, (p, s) in enumerate(zip(plans, ci_checks(pred["learned"], failed))):
         row = {"path_id": p["path_id"], "family": p["family"], "states": len(p["cells"]),
+               **{k: p[k] for k in ("task", "plan_seconds") if k in p},
                "predicted": s["predicted"], "predicted_default_curves": float(pred["default_curves"][i]),
                "trials": s["trials"], "failures": s["failures"], "observed": s["observed"],
                "ci": [s["ci_low"], s["ci_high"]], "inside_ci": s["inside_ci"],
@@ -350,8 +390,8 @@ def main(argv: list[str] | None = None) -> dict:
     model_path = resolve(a.model)
     fits = refit(model, model_path) if a.free_width else None  # before flying: a missing folder fails fast
     out = atomic.prepare_out(resolve(a.out))
-    plans = held_out_paths(scene, a.paths, a.seed)
     physics = a.physics if a.physics is not None else model.config.get("run", {}).get("collect", {}).get("physics")
+    plans = planned_paths(scene, physics, model, a.kappa) if a.planners else held_out_paths(scene, a.paths, a.seed)
     failed = fly(scene, plans, a.trials, a.seed, a.workers, physics)
     pred = predictions(scene_context(scene, physics), model, plans, fits["models"] if fits else None)
     rows = path_rows(plans, pred, failed)
@@ -365,11 +405,20 @@ def main(argv: list[str] | None = None) -> dict:
               "within_tolerance": sum(r["within_tolerance"] for r in rows), "per_path": rows}
     if coverage is not None:
         result["interval"] = coverage
+    if a.planners:
+        result["mode"] = "planners"
+        result["kappa"] = a.kappa
+        result["planners"] = {m: {"inside_ci": sum(r["inside_ci"] for r in rows if r["family"] == m),
+                                  "within_tolerance": sum(r["within_tolerance"] for r in rows if r["family"] == m),
+                                  "paths": sum(r["family"] == m for r in rows),
+                                  "success": {r["task"]: 1.0 - r["observed"] for r in rows if r["family"] == m}}
+                              for m in PLANNERS}
     if fits is not None:
         result["free_width"] = free_width_result(pred, failed, fits["info"])
     line = json.dumps(result)
     atomic.write_text(out / "transfer.json", line + "\n")
-    figure(out / "transfer.png", rows, f"{Path(a.model).name} in {scene.stem}: {len(rows)} paths x {a.trials}")
+    what = "planned paths" if a.planners else "paths"
+    figure(out / "transfer.png", rows, f"{Path(a.model).name} in {scene.stem}: {len(rows)} {what} x {a.trials}")
     print(line)
     return result
 

@@ -359,6 +359,23 @@ class DecomposedRisk:
         sl = slice(int(i), int(i) + 1)
         return self._with([c[sl] for c in self.curves], [p.table[sl] for p in self._pairs])
 
+    def pessimistic(self, kappa: float) -> DecomposedRisk:
+        """The upper model (M = 1) for pessimistic planning: at every knot of every curve and
+        pair, the members' mean hazard plus ``kappa`` times their standard deviation
+        (ddof 1), purified again. Each element's penalty is additive in log survival, so an
+        exact planner stays exact for it; summed over elements it is at least kappa times
+        the spread of the state's total hazard (the standard deviation of a sum is at most
+        the sum of the standard deviations). ``kappa`` 0 is :meth:`mean`; a one-member
+        model has no spread and is its own upper model."""
+        k = check_kappa(kappa)
+        if k == 0.0 or self.members == 1:
+            return self.mean()
+
+        def up(h: np.ndarray) -> np.ndarray:
+            return h.mean(axis=0, keepdims=True) + k * h.std(axis=0, ddof=1, keepdims=True)
+
+        return self._with([up(c) for c in self.curves], [up(p.table) for p in self._pairs]).purified()
+
     def mean(self) -> DecomposedRisk:
         """The mean model (M = 1): the members' mean hazard at every knot, purified again
         (computed once; the tables are not to be changed in place)."""
@@ -480,11 +497,14 @@ class DecomposedRisk:
         h = self.hazards(f.reshape(-1, k)).sum(-1).reshape(n, length)
         return -np.expm1(-(h * full).sum(1))
 
-    def elements(self, ctx: FeatureContext, goal=None) -> list:
-        """Risk elements of the mean model, accepted by every planner, in the order of
-        :attr:`element_names`: the paper's elements with the learned curves, the stop
-        element (needs ``goal``), and a :class:`risk.JointFeatureElement` per pair, named
-        ``"j:k"``, reading only its two columns."""
+    def elements(self, ctx: FeatureContext, goal=None, kappa: float = 0.0) -> list:
+        """Risk elements of the mean model (``kappa`` > 0: of :meth:`pessimistic`), accepted
+        by every planner, in the order of :attr:`element_names`: the paper's elements with
+        the learned curves, the stop element (needs ``goal``), and a
+        :class:`risk.JointFeatureElement` per pair, named ``"j:k"``, reading only its two
+        columns."""
+        if check_kappa(kappa) > 0.0 and self.members > 1:
+            return self.pessimistic(kappa).elements(ctx, goal)
         names = self.feature_names
         if FREE_WIDTH in names:
             raise ValueError(f"model has a {FREE_WIDTH!r} curve, which has no planner element")
@@ -523,6 +543,17 @@ class DecomposedRisk:
                 lines = ", ".join(f"{k}: file has {a!r}, expected {b!r}" for k, (a, b) in diff.items())
                 raise ValueError(f"model file {path} was trained with an incompatible config ({lines})")
         return model
+
+
+def check_kappa(kappa) -> float:
+    """``kappa`` as a float; ValueError unless it is finite and >= 0."""
+    try:
+        k = float(kappa)
+    except (TypeError, ValueError):
+        raise ValueError(f"kappa must be a number >= 0, got {kappa!r}") from None
+    if not np.isfinite(k) or k < 0:
+        raise ValueError(f"kappa must be finite and >= 0 (0 = the mean model), got {kappa!r}")
+    return k
 
 
 def _check_knots(k, name: str) -> np.ndarray:

@@ -319,13 +319,20 @@ class LearnedRisk(nn.Module):
         :func:`risk.features.feature_rows`; ``features`` = the path's paper features if known."""
         return feature_rows(ctx, path, self.feature_names, features)
 
-    def elements(self, ctx: FeatureContext, goal=None) -> list:
+    def elements(self, ctx: FeatureContext, goal=None, kappa: float = 0.0) -> list:
         """Risk elements with the learned curves (and the interaction element), accepted by
         every planner, in the order of :attr:`element_names`.
 
         A model with a ``stop`` head needs the task's ``goal`` (its element and the joint
         head's stop column are 1 there: :class:`risk.StopElement`); without one, ``goal`` is
-        ignored. A ``free_width`` head has no planner element yet (ValueError)."""
+        ignored. A ``free_width`` head has no planner element yet (ValueError). This model
+        has no ensemble: ``kappa`` (pessimism, :meth:`risk.DecomposedRisk.pessimistic`) must
+        be 0."""
+        from .decomposed import check_kappa
+
+        if check_kappa(kappa) > 0:
+            raise ValueError(f"kappa={kappa!r}: a {type(self).__name__} (black-box head) has no ensemble to be "
+                             "pessimistic over; plan pessimistically with a decomposed model (model.interaction=pairs)")
         names = self.feature_names
         if FREE_WIDTH in names:
             raise ValueError(f"model has a {FREE_WIDTH!r} head, which has no planner element; plan with a model "

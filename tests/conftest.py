@@ -61,7 +61,9 @@ def _left_behind() -> list[tuple[int, str]]:
                 cmd = (Path("/proc") / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ")
             except OSError:
                 continue
-            out.append((pid, cmd.decode(errors="replace").strip()))
+            cmd = cmd.decode(errors="replace").strip()
+            if "multiprocessing.resource_tracker" not in cmd:  # ends by itself when pytest exits
+                out.append((pid, cmd))
     return out
 
 

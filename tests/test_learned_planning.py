@@ -153,3 +153,58 @@ def test_compiled_tether_step_is_the_tether_of_the_features():
             wraps += s.n_contacts > 0
             c = new
     assert wraps > 20
+
+
+# -- pessimism (kappa) -------------------------------------------------------------------------
+def test_pessimistic_model_is_the_mean_at_kappa_zero_and_grows_with_kappa():
+    m = tether_model(seed=2, members=5)
+    rows = np.random.default_rng(0).uniform(0, 3, (40, len(NAMES)))
+    rows[:, -1] = rows[:, -1] > 2
+    assert m.pessimistic(0.0) is m.mean()
+    r0 = m.mean().risk(rows).sum(-1)
+    r1, r2 = (m.pessimistic(k).risk(rows).sum(-1) for k in (1.0, 2.0))
+    assert (r1 >= r0 - 1e-12).all() and (r2 >= r1 - 1e-12).all() and (r2 > r0).any()
+    # on states at knots (interpolation exact there): each element's hazard is the members'
+    # mean + kappa * std (ddof 1), and purifying the upper model kept the state totals
+    rng = np.random.default_rng(1)
+    x = np.column_stack([rng.choice(KNOTS[n], 50) for n in NAMES]).astype(float)
+    mh = m.member_hazards(x)
+    want = (mh.mean(0) + 1.5 * mh.std(0, ddof=1)).sum(-1)
+    np.testing.assert_allclose(m.pessimistic(1.5).hazards(x).sum(-1), want, rtol=1e-12, atol=1e-12)
+    assert m.member(0).pessimistic(3.0).risk(rows).sum() == pytest.approx(m.member(0).risk(rows).sum())
+
+
+@pytest.mark.parametrize("kappa", [-0.1, float("nan"), float("inf"), "much"])
+def test_bad_kappa_is_refused_by_name(kappa):
+    from training import config as C
+    from training.evaluate import EvalConfig
+
+    with pytest.raises(ValueError, match="kappa"):
+        tether_model().elements(risk.FeatureContext(risk.OccupancyGrid(np.zeros((3, 3), bool))), goal=(2, 2),
+                                kappa=kappa)
+    with pytest.raises(C.ConfigError, match="planner.kappa"):
+        C.load(EvalConfig, None, {"planner": {"kappa": kappa}})
+
+
+def test_black_box_model_refuses_pessimism():
+    from risk.learned import LearnedRisk
+
+    ctx = risk.FeatureContext(risk.OccupancyGrid(np.zeros((3, 3), bool)))
+    with pytest.raises(ValueError, match="no ensemble"):
+        LearnedRisk(risk.FEATURE_NAMES).elements(ctx, kappa=1.0)
+
+
+def test_pessimistic_plan_minimises_the_upper_risk():
+    """The plan on the upper model is the brute-force minimum of the upper risk, and its
+    upper risk is at least its mean risk."""
+    m = tether_model(seed=7, members=4)
+    occ = np.zeros((4, 4), bool)
+    occ[1, 0:3] = occ[2, 2] = True  # a wall the tether wraps
+    grid = risk.OccupancyGrid(occ)
+    ctx = risk.FeatureContext(grid, anchor=(0.0, 0.0))
+    up = m.elements(ctx, goal=(3, 3), kappa=2.0)
+    best = brute_min(grid, up, (0, 0), (3, 3), 4)
+    plan = ExactTetherPlanner(grid, up, 4).plan((0, 0), (3, 3))
+    assert plan.risk == pytest.approx(best, abs=1e-12)
+    mean_risk = risk.path_risk(risk.risk_table(plan.path, m.elements(ctx, goal=(3, 3))))
+    assert plan.risk >= mean_risk - 1e-12

@@ -4,6 +4,7 @@ import importlib.util
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 import yaml
@@ -93,7 +94,39 @@ def test_transfer_end_to_end_tiny(tmp_path, model_file):
         assert 0 <= res[k]["ece"] <= 1 and 0 <= res[k]["brier"] <= 1
 
 
+def test_transfer_planners_mode_scores_every_planners_path_on_shared_seeds(tmp_path):
+    """--planners: every viewpoint x planner, flown with the viewpoint's seeds (identical
+    paths of two planners get identical outcomes), counted per planner."""
+    from tests.test_decomposed import synthetic_model
+
+    f = tmp_path / "m.pt"
+    synthetic_model(seed=1, members=3).save(f)
+    t = _transfer()
+    res = t.main(["--scene", str(WIDE), "--model", str(f), "--planners", "--trials", "2", "--workers", "1",
+                  "--out", str(tmp_path / "out")])
+    rows = res["per_path"]
+    assert res["mode"] == "planners" and res["kappa"] == 1.0
+    assert [(r["task"], r["family"]) for r in rows] == [(v, m) for v in ("under", "well") for m in t.PLANNERS]
+    assert set(res["planners"]) == set(t.PLANNERS)
+    for m, d in res["planners"].items():
+        mine = [r for r in rows if r["family"] == m]
+        assert d["paths"] == 2 and d["inside_ci"] == sum(r["inside_ci"] for r in mine)
+        assert set(d["success"]) == {"under", "well"}
+    plans = t.planned_paths(WIDE, None, synthetic_model(seed=1, members=3), 1.0)
+    by = {(p["task"], p["family"]): p for p in plans}
+    for (task, m), p in by.items():  # same viewpoint, same path -> same outcome (same seeds)
+        for m2 in t.PLANNERS:
+            q = by[(task, m2)]
+            if np.array_equal(p["cells"], q["cells"]):
+                a = next(r for r in rows if r["task"] == task and r["family"] == m)
+                b = next(r for r in rows if r["task"] == task and r["family"] == m2)
+                assert a["failures"] == b["failures"]
+    assert all(r["plan_seconds"] >= 0 for r in rows)
+
+
 @pytest.mark.parametrize("args,msg", [
+    (["--kappa", "-1"], "--kappa: kappa must be finite and >= 0"),
+    (["--planners", "--free-width"], "--planners and --free-width"),
     (["--paths", "0"], "--paths must be >= 1"),
     (["--trials", "0"], "--trials must be >= 1"),
     (["--scene", "configs/no_such_scene.yaml"], "scene file .*no_such_scene.yaml does not exist"),

@@ -3,7 +3,9 @@
 Per task (start -> each viewpoint), compares
 
 * ``risk_aware_learned``: the risk-aware planner (exact tether-aware mode) with the r_k
-  learned by fit_risk.py,
+  learned by fit_risk.py (the ensemble's mean model),
+* ``risk_aware_pessimistic``: the same on the ensemble's upper model, mean + ``planner.kappa``
+  standard deviations at every knot (predicted risk reported from the mean model),
 * ``risk_aware_default``: the same planner with the hand-set default curves,
 * ``additive``: the conventional additive planner (Sec. IV.C),
 * ``shortest``: the shortest path,
@@ -49,7 +51,8 @@ from training.metrics import ci_gap, wilson_interval
 
 __all__ = ["EvalConfig", "main", "METHODS", "task_seeds", "planning_model"]
 
-METHODS = ("risk_aware_learned", "risk_aware_default", "additive", "shortest", "rl", "rl_stochastic", "rl_per_task")
+METHODS = ("risk_aware_learned", "risk_aware_pessimistic", "risk_aware_default", "additive", "shortest", "rl",
+           "rl_stochastic", "rl_per_task")
 """``rl``: the agent's greedy (deterministic) policy; ``rl_stochastic``: the same agent sampling
 its actions, as in training (each episode's draws seeded by the episode seed);
 ``rl_per_task``: per task, the greedy policy of an agent trained on that task alone."""
@@ -66,6 +69,24 @@ MAX_EPISODE_STEPS = 100_000
 
 
 @dataclass
+class PlannerConfig:
+    """Settings of the planners on the learned model."""
+
+    kappa: float = 1.0
+    """Pessimism of ``risk_aware_pessimistic``: each element's hazard at every knot is the
+    ensemble members' mean plus kappa standard deviations
+    (:meth:`risk.DecomposedRisk.pessimistic`); 0 = the mean model (``risk_aware_learned``)."""
+
+    def validate(self) -> None:
+        from risk.decomposed import check_kappa
+
+        try:
+            check_kappa(self.kappa)
+        except ValueError as e:
+            raise C.ConfigError(f"planner.kappa: {e}") from None
+
+
+@dataclass
 class EvalConfig:
     """Settings of one evaluation run."""
 
@@ -77,6 +98,8 @@ class EvalConfig:
     """Viewpoint names (goals from the scene's start)."""
     methods: list[str] = field(default_factory=lambda: list(METHODS))
     """Methods to compare (see METHODS)."""
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    """The learned planners' settings (``planner.kappa``)."""
     trials: int = 200
     """Trials (episodes) per method and task."""
     seed: int = 1000
@@ -100,6 +123,7 @@ class EvalConfig:
     """Ray only: ``auto`` or ``HOST:PORT`` of a running cluster; None starts a local Ray."""
 
     def validate(self) -> None:
+        self.planner.validate()
         bad = [m for m in self.methods if m not in METHODS]
         if bad or not self.methods:
             raise C.ConfigError(f"methods: unknown or empty {bad}; known: {METHODS}")
@@ -230,13 +254,14 @@ def score_path(cfg: EvalConfig, scene, model, path, seeds, desc: str = "trials",
 
 
 # -- planners ------------------------------------------------------------------------------------
-def _plan(method: str, scene, model, start, goal):
+def _plan(method: str, scene, model, start, goal, kappa: float = 0.0):
     from planners import AdditivePlanner, RiskAwarePlanner, ShortestPathPlanner
 
     ctx, conn = scene.feature_context, scene.cfg.grid.connectivity
     t = time.perf_counter()
-    if method == "risk_aware_learned":
-        plan = RiskAwarePlanner(ctx.grid, model.elements(ctx, goal=goal), connectivity=conn, traverse="exact").plan(start, goal)
+    if method in ("risk_aware_learned", "risk_aware_pessimistic"):
+        els = model.elements(ctx, goal=goal, kappa=kappa if method == "risk_aware_pessimistic" else 0.0)
+        plan = RiskAwarePlanner(ctx.grid, els, connectivity=conn, traverse="exact").plan(start, goal)
     elif method == "risk_aware_default":
         plan = RiskAwarePlanner(ctx.grid, risk.paper_elements(ctx), connectivity=conn, traverse="exact").plan(start, goal)
     elif method == "additive":
@@ -327,7 +352,7 @@ def _evaluate(cfg: EvalConfig, out_dir: Path, scene, model, progress: bool, read
                     "failed_cells": [o["cells"][o["failed_state"]] for o in outs if not o["success"]],
                 }
             else:
-                path, secs = _plan(method, scene, model, start, goal)
+                path, secs = _plan(method, scene, model, start, goal, cfg.planner.kappa)
                 d = score_path(cfg, scene, model, path, seeds, desc=f"{task}/{method}", progress=progress)
                 d["plan_seconds"] = secs
             task_res[method] = d

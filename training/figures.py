@@ -171,7 +171,8 @@ def eval_paths(path: Path, scene, results: dict) -> None:
     fig = plt.figure(figsize=(6.5 * len(tasks), 6))
     axes = _scene_axes(fig, len(tasks), scene)
     cmap = plt.get_cmap("viridis")
-    markers = {"risk_aware_learned": "o", "risk_aware_default": "s", "additive": "^", "shortest": "x"}
+    markers = {"risk_aware_learned": "o", "risk_aware_pessimistic": "D", "risk_aware_refined": "P",
+               "risk_aware_default": "s", "additive": "^", "shortest": "x"}
     sc = None
     for ax, task in zip(axes, tasks):
         for m, d in results["tasks"][task].items():
