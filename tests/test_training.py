@@ -353,6 +353,10 @@ def test_train_rl_resumes_from_checkpoint(tmp_path):
     train_rl.main(longer, out=tmp_path, resume=True)
     info = json.loads((tmp_path / "train.json").read_text())
     assert info["resumed_from_steps"] == 64
+    # the training time counts the first part too (SB3's time_elapsed at step 64 of its log)
+    first = max(float(r["time/time_elapsed"]) for r in rows)
+    assert info["train_seconds"] == pytest.approx(first + info["train_seconds_this_part"])
+    assert train_rl.earlier_seconds(tmp_path, 32) == min(float(r["time/time_elapsed"]) for r in rows)
     assert (tmp_path / "logs_resumed_at_64" / "progress.csv").is_file()
     assert len((tmp_path / "logs" / "progress.csv").read_text().splitlines()) == 3  # the first part's kept
     from stable_baselines3 import PPO

@@ -6,6 +6,8 @@ Per task (start -> each viewpoint), compares
   learned by fit_risk.py (the ensemble's mean model),
 * ``risk_aware_pessimistic``: the same on the ensemble's upper model, mean + ``planner.kappa``
   standard deviations at every knot (predicted risk reported from the mean model),
+* ``risk_aware_refined``: the same on the model refine.py refitted on the planner's own
+  paths (``refined_run``; its predicted risk from that model),
 * ``risk_aware_default``: the same planner with the hand-set default curves,
 * ``additive``: the conventional additive planner (Sec. IV.C),
 * ``shortest``: the shortest path,
@@ -51,7 +53,7 @@ from training.metrics import ci_gap, wilson_interval
 
 __all__ = ["EvalConfig", "main", "METHODS", "task_seeds", "planning_model"]
 
-METHODS = ("risk_aware_learned", "risk_aware_pessimistic", "risk_aware_default", "additive", "shortest", "rl",
+METHODS = ("risk_aware_learned", "risk_aware_pessimistic", "risk_aware_refined", "risk_aware_default", "additive", "shortest", "rl",
            "rl_stochastic", "rl_per_task")
 """``rl``: the agent's greedy (deterministic) policy; ``rl_stochastic``: the same agent sampling
 its actions, as in training (each episode's draws seeded by the episode seed);
@@ -108,6 +110,8 @@ class EvalConfig:
     """fit_risk.py output folder (model.pt) of the learned r_k: by default the main job's
     (``python training/fit_risk.py``: six elements + the interaction element);
     ``runs/interaction`` is the same model on five times the training paths."""
+    refined_run: str = "runs/refine"
+    """refine.py output folder (model.pt) of ``risk_aware_refined``."""
     rl_run: str = "runs/rl"
     """train_rl.py output folder (model.zip, train.json) of the agent of all tasks."""
     rl_task_runs: dict[str, str] = field(default_factory=lambda: {"green": "runs/rl_green", "red": "runs/rl_red"})
@@ -259,7 +263,7 @@ def _plan(method: str, scene, model, start, goal, kappa: float = 0.0):
 
     ctx, conn = scene.feature_context, scene.cfg.grid.connectivity
     t = time.perf_counter()
-    if method in ("risk_aware_learned", "risk_aware_pessimistic"):
+    if method in ("risk_aware_learned", "risk_aware_pessimistic", "risk_aware_refined"):
         els = model.elements(ctx, goal=goal, kappa=kappa if method == "risk_aware_pessimistic" else 0.0)
         plan = RiskAwarePlanner(ctx.grid, els, connectivity=conn, traverse="exact").plan(start, goal)
     elif method == "risk_aware_default":
@@ -325,12 +329,20 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
             raise ValueError(f"fit_run {cfg.fit_run!r} has no model.pt: run python training/fit_risk.py "
                              "(it writes runs/default, the default fit_run), or set fit_run")
         model = load_model(model_file)
+        refined = None
+        if "risk_aware_refined" in cfg.methods:
+            rf = resolve(cfg.refined_run) / "model.pt"
+            if not rf.is_file():
+                raise ValueError(f"refined_run {cfg.refined_run!r} has no model.pt: run python training/refine.py "
+                                 "(it writes runs/refine), or drop risk_aware_refined from methods")
+            refined = load_model(rf)
         (out_dir / FINISHED).unlink(missing_ok=True)  # an earlier run's finish mark: unfinished until ours
         atomic.write_text(out_dir / "config.yaml", yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
-        return _evaluate(cfg, out_dir, scene, model, progress, readme, readme_cmd)
+        return _evaluate(cfg, out_dir, scene, model, progress, readme, readme_cmd, refined)
 
 
-def _evaluate(cfg: EvalConfig, out_dir: Path, scene, model, progress: bool, readme: bool, readme_cmd: str) -> Path:
+def _evaluate(cfg: EvalConfig, out_dir: Path, scene, model, progress: bool, readme: bool, readme_cmd: str,
+              refined=None) -> Path:
     """:func:`main` in a held ``out_dir``; :data:`FINISHED` last."""
     start = scene.start_cell
     results: dict = {"tasks": {}, "config": C.to_dict(cfg)}
@@ -352,8 +364,9 @@ def _evaluate(cfg: EvalConfig, out_dir: Path, scene, model, progress: bool, read
                     "failed_cells": [o["cells"][o["failed_state"]] for o in outs if not o["success"]],
                 }
             else:
-                path, secs = _plan(method, scene, model, start, goal, cfg.planner.kappa)
-                d = score_path(cfg, scene, model, path, seeds, desc=f"{task}/{method}", progress=progress)
+                own = refined if method == "risk_aware_refined" else model  # the model it planned on
+                path, secs = _plan(method, scene, own, start, goal, cfg.planner.kappa)
+                d = score_path(cfg, scene, own, path, seeds, desc=f"{task}/{method}", progress=progress)
                 d["plan_seconds"] = secs
             task_res[method] = d
         results["tasks"][task] = task_res

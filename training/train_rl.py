@@ -452,6 +452,39 @@ def main(cfg: RLConfig, out: str | Path | None = None, resume: bool = False, pro
         return _train(cfg, out_dir, resume, progress)
 
 
+def earlier_seconds(out_dir: Path, done: int) -> float:
+    """Training time [s] of the steps before ``done`` in earlier parts of a resumed run, from
+    SB3's own ``progress.csv`` of each part (``logs/``, ``logs_resumed_at_N/``): per part, its
+    ``time/time_elapsed`` at its last row at or before the step where the next part resumed
+    (steps it ran past that checkpoint were redone and are not counted). SB3's clock is wall
+    time, so a part that was paused counts its pause."""
+    import csv
+
+    parts = [(0, out_dir / "logs")]
+    for d in out_dir.glob("logs_resumed_at_*"):
+        try:
+            parts.append((int(d.name.rsplit("_", 1)[1]), d))
+        except ValueError:
+            continue
+    parts = sorted(p for p in parts if p[0] < done)
+    total = 0.0
+    for i, (start, folder) in enumerate(parts):
+        end = parts[i + 1][0] if i + 1 < len(parts) else done
+        best = 0.0
+        f = folder / "progress.csv"
+        if f.is_file():
+            with f.open(newline="") as fh:
+                for row in csv.DictReader(fh):
+                    try:
+                        steps, sec = int(float(row["time/total_timesteps"])), float(row["time/time_elapsed"])
+                    except (KeyError, ValueError):
+                        continue
+                    if steps <= end:
+                        best = max(best, sec)
+        total += best
+    return total
+
+
 def _train(cfg: RLConfig, out_dir: Path, resume: bool, progress: bool) -> Path:
     """:func:`main` in a held ``out_dir``; :data:`FINISHED` last."""
     from stable_baselines3 import DQN, PPO
@@ -510,8 +543,10 @@ def _train(cfg: RLConfig, out_dir: Path, resume: bool, progress: bool) -> Path:
     seconds = time.perf_counter() - t0
     with atomic.replacing(out_dir / "model.zip") as tmp:  # .model.tmp.zip, renamed when saved
         model.save(tmp)
+    earlier = earlier_seconds(out_dir, done) if done else 0.0
     info = {"algo": cfg.algo, "total_timesteps": cfg.total_timesteps, "env_steps": int(model.num_timesteps),
-            "train_seconds": seconds,
+            "train_seconds": earlier + seconds,
+            "train_seconds_this_part": seconds,
             "resumed_from_steps": done,
             "goals": [list(g) for g in goals]}
     if curve:

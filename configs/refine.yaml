@@ -1,0 +1,12 @@
+# python training/refine.py  (defaults: training.refine.RefineConfig; this file overrides)
+name: refine
+fit_run: runs/default      # the main job's model: python training/fit_risk.py
+scene: configs/staircase.yaml
+tasks: [green, red]
+rounds: 4                  # round cap
+trials: 60                 # per path per round
+neighbours: 2              # one-move detours of each planned path, flown beside it
+kappa: 0.0                 # plan on the mean model (what risk_aware_learned plans on)
+seed: 2029
+eval_seed: 1000            # evaluate.py's seeds of the tasks are never flown here
+eval_trials: 200
