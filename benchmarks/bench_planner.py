@@ -163,9 +163,11 @@ SCENES = ("configs/staircase.yaml", "configs/stairwell_wide.yaml")
 LEARNED_TARGET_S = 2.0
 
 
-def learned_case(model_path: Path, repeat: int = 3) -> dict:
+def learned_case(model_path: Path, repeat: int = 3, kappa: float = 1.0) -> dict:
     """Exact tether-aware planning time per task [s] (best of ``repeat``, after a warm-up
-    plan of each scene) with the learned model and with the hand-set curves."""
+    plan of each scene) with the learned model, its pessimistic model (``kappa``) and the
+    hand-set curves; per task also each path's states and risk (the pessimistic one under
+    its own upper model and under the mean model)."""
     import envs
     from envs.config import resolve_config
     from risk.learned import load_model
@@ -173,21 +175,26 @@ def learned_case(model_path: Path, repeat: int = 3) -> dict:
     if not model_path.is_file():
         return {"skipped": f"no model at {model_path} (run python training/fit_risk.py)"}
     model = load_model(model_path)
-    out: dict = {"model": str(model_path), "target_seconds": LEARNED_TARGET_S, "tasks": {}}
+    out: dict = {"model": str(model_path), "target_seconds": LEARNED_TARGET_S, "kappa": kappa, "tasks": {}}
     for sc in SCENES:
         scene = envs.Scene(envs.load_config(resolve_config(sc)))
         ctx, conn = scene.feature_context, scene.cfg.grid.connectivity
         for task, goal in scene.viewpoint_cells.items():
             row = {}
-            for kind, els in (("learned", model.elements(ctx, goal=goal)), ("handset", risk.paper_elements(ctx))):
+            mean_els = model.elements(ctx, goal=goal)
+            for kind, els in (("learned", mean_els), ("pessimistic", model.elements(ctx, goal=goal, kappa=kappa)),
+                              ("handset", risk.paper_elements(ctx))):
                 planner = RiskAwarePlanner(ctx.grid, els, conn, traverse="exact")
                 planner.plan(scene.start_cell, goal)  # warm-up: numba's compiled code loaded
                 plan, sec = timed(lambda: planner.plan(scene.start_cell, goal), repeat=repeat)
-                row.update({f"{kind}_seconds": sec, f"{kind}_risk": plan.risk, f"{kind}_labels": plan.labels})
+                row.update({f"{kind}_seconds": sec, f"{kind}_risk": plan.risk, f"{kind}_labels": plan.labels,
+                            f"{kind}_states": len(plan.path)})
+                if kind == "pessimistic":
+                    row["pessimistic_risk_mean_model"] = risk.path_risk(risk.risk_table(plan.path, mean_els))
             out["tasks"][f"{Path(sc).stem}:{task}"] = row
             print(f"{Path(sc).stem}:{task}: learned {row['learned_seconds']:.2f} s, "
                   f"hand-set {row['handset_seconds']:.2f} s", file=sys.stderr)
-    worst = max(r["learned_seconds"] for r in out["tasks"].values())
+    worst = max(max(r["learned_seconds"], r["pessimistic_seconds"]) for r in out["tasks"].values())
     out.update(learned_max_seconds=worst, meets_target=bool(worst <= LEARNED_TARGET_S),
                ratio_learned_vs_handset_max=max(r["learned_seconds"] / r["handset_seconds"]
                                                 for r in out["tasks"].values()))

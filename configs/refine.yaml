@@ -4,8 +4,9 @@ fit_run: runs/default      # the main job's model: python training/fit_risk.py
 scene: configs/staircase.yaml
 tasks: [green, red]
 rounds: 4                  # round cap
-trials: 60                 # per path per round
+trials: 200                # of each planned path per round (as many as evaluate.py flies)
 neighbours: 2              # one-move detours of each planned path, flown beside it
+detour_trials: 60          # of each detour per round
 kappa: 0.0                 # plan on the mean model (what risk_aware_learned plans on)
 seed: 2029
 eval_seed: 1000            # evaluate.py's seeds of the tasks are never flown here

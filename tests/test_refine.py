@@ -28,7 +28,7 @@ def fit_run(tmp_path_factory):
 
 
 def _cfg(fit_run, **kw):
-    return C.load(refine.RefineConfig, None, {"fit_run": str(fit_run), "rounds": 2, "trials": 3, "neighbours": 1,
+    return C.load(refine.RefineConfig, None, {"fit_run": str(fit_run), "rounds": 2, "trials": 3, "neighbours": 1, "detour_trials": 2,
                                               "workers": 2, "tolerance": 0.0, **kw})
 
 
@@ -89,7 +89,7 @@ def test_refine_resumes_a_killed_round_without_losing_or_repeating_trials(fit_ru
     (out / "refine.json").unlink()
     flown.clear()
     refine.main(cfg, out=out, progress=False)
-    assert flown == [cfg.trials]  # only the missing path, once
+    assert flown == [cfg.detour_trials]  # only the missing (detour) path, once
     assert json.loads((out / "refine.json").read_text())["trials_spent"] == total
 
 
@@ -158,3 +158,16 @@ def test_evaluate_plans_on_the_refined_model_and_names_a_missing_one(fit_run, tm
                                              "methods": ["risk_aware_refined"]})
     with pytest.raises(ValueError, match="refined_run .* has no model.pt: run python training/refine.py"):
         evaluate.main(bad, out=tmp_path / "ev2", progress=False)
+
+
+def test_evaluate_refuses_pessimism_without_an_ensemble_before_writing(tmp_path):
+    from risk.learned import LearnedRisk
+    from training import evaluate
+
+    (tmp_path / "fit").mkdir()
+    LearnedRisk(hidden=4).save(tmp_path / "fit" / "model.pt")
+    cfg = C.load(evaluate.EvalConfig, None, {"trials": 1, "fit_run": str(tmp_path / "fit"),
+                                             "methods": ["risk_aware_pessimistic"]})
+    with pytest.raises(ValueError, match="risk_aware_pessimistic: .* no ensemble"):
+        evaluate.main(cfg, out=tmp_path / "ev", progress=False)
+    assert not (tmp_path / "ev").exists()

@@ -306,12 +306,13 @@ def _no_block(tmp_path):
 
 @pytest.mark.slow
 def test_quick_end_to_end(tmp_path):
-    """fit_risk, train_rl and evaluate on tiny settings, chained (several minutes)."""
+    """fit_risk, refine, train_rl and evaluate on tiny settings, chained (several minutes)."""
     from training import evaluate, train_rl
 
     fit_cfg = C.load(FitConfig, None, {
         "name": "t", "collect": {"out": str(tmp_path / "trials"), "train_paths": 5, "train_trials": 3,
-                                 "eval_paths": 2, "eval_trials": 4, "max_states": 5, "shard_trials": 8}})
+                                 "eval_paths": 2, "eval_trials": 4, "max_states": 5, "shard_trials": 8},
+        "model": {"interaction": "pairs", "stop": True, "members": 2, "max_epochs": 5, "patience": 2}})
     main(fit_cfg, out=tmp_path / "fit", progress=False)
     rl_cfg = C.load(train_rl.RLConfig, None, {"total_timesteps": 64, "n_envs": 1, "n_steps": 32,
                                               "batch_size": 16, "checkpoint_every": 0})
@@ -320,7 +321,13 @@ def test_quick_end_to_end(tmp_path):
     train_rl.main(rl_cfg, out=tmp_path / "rl_green")
     rl_cfg = C.load(train_rl.RLConfig, None, {**C.to_dict(rl_cfg), "tasks": ["red"]})
     train_rl.main(rl_cfg, out=tmp_path / "rl_red")
+    from training import refine
+
+    refine.main(C.load(refine.RefineConfig, None, {"fit_run": str(tmp_path / "fit"), "rounds": 1, "trials": 3,
+                                                   "detour_trials": 2, "neighbours": 1}),
+                out=tmp_path / "refine", progress=False)
     ev = C.load(evaluate.EvalConfig, None, {"trials": 3, "fit_run": str(tmp_path / "fit"),
+                                            "refined_run": str(tmp_path / "refine"),
                                             "rl_run": str(tmp_path / "rl"),
                                             "rl_task_runs": {t: str(tmp_path / f"rl_{t}") for t in ("green", "red")}})
     d = evaluate.main(ev, out=tmp_path / "eval", progress=False)

@@ -329,6 +329,10 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
             raise ValueError(f"fit_run {cfg.fit_run!r} has no model.pt: run python training/fit_risk.py "
                              "(it writes runs/default, the default fit_run), or set fit_run")
         model = load_model(model_file)
+        if "risk_aware_pessimistic" in cfg.methods and cfg.planner.kappa > 0 and getattr(model, "members", 1) < 2:
+            raise ValueError(f"risk_aware_pessimistic: the model of fit_run {cfg.fit_run!r} ({type(model).__name__}) "
+                             "has no ensemble to be pessimistic over; fit a decomposed model "
+                             "(model.interaction=pairs) or drop risk_aware_pessimistic from methods")
         refined = None
         if "risk_aware_refined" in cfg.methods:
             rf = resolve(cfg.refined_run) / "model.pt"

@@ -207,7 +207,8 @@ def eval_failures(path: Path, scene, results: dict) -> None:
             w = scene.grid.cell_to_world(uniq)
             ax.scatter(*w.T, s=10 + 200 * counts / counts.max(), alpha=0.6, label=f"{m} ({len(cells)} failures)")
         ax.set_title(f"failure locations, {task} viewpoint")
-        ax.legend(fontsize=7, loc="upper left")
+        if ax.get_legend_handles_labels()[0]:  # no failure at all: no legend
+            ax.legend(fontsize=7, loc="upper left")
     _save(fig, path)
 
 

@@ -6,9 +6,9 @@ where it is most often wrong. Here, in rounds:
 
 1. plan every task (start -> viewpoint) with the current model (exact tether-aware search on
    the ensemble's mean model; ``kappa`` > 0: on its upper model);
-2. fly the planned path and ``neighbours`` one-move detours of it (one interior state
-   replaced by another free cell adjacent to both of its neighbours: the paths a small
-   change of the model would pick instead) ``trials`` times each;
+2. fly the planned path ``trials`` times and ``neighbours`` one-move detours of it (one
+   interior state replaced by another free cell adjacent to both of its neighbours: the
+   paths a small change of the model would pick instead) ``detour_trials`` times each;
 3. if every planned path's predicted risk is inside its observed Wilson 95% CI or within
    ``tolerance`` of it, stop: the current model is the refined one;
 4. else add the round's trials to the *training* trials (never to validation or the
@@ -80,10 +80,12 @@ class RefineConfig:
     """Viewpoint names (goals from the scene's start)."""
     rounds: int = 4
     """Round cap (>= 1)."""
-    trials: int = 60
-    """Trials per path per round."""
+    trials: int = 200
+    """Trials of each planned path per round (evaluate.py's count: the check has its power)."""
     neighbours: int = 2
     """One-move detours of each planned path flown beside it (>= 0)."""
+    detour_trials: int = 60
+    """Trials of each detour per round."""
     kappa: float = 0.0
     """Plan on the ensemble's mean + kappa std (0 = the mean model, what evaluate's
     risk_aware_learned plans on)."""
@@ -101,10 +103,12 @@ class RefineConfig:
     def validate(self) -> None:
         from risk.decomposed import check_kappa
 
-        for k, lo in (("rounds", 1), ("trials", 1), ("neighbours", 0), ("workers", 0), ("eval_trials", 0)):
+        for k, lo in (("rounds", 1), ("trials", 1), ("detour_trials", 1), ("neighbours", 0), ("workers", 0),
+                      ("eval_trials", 0)):
             if getattr(self, k) < lo:
                 raise C.ConfigError(f"{k} must be >= {lo}, got {getattr(self, k)}")
-        for k, hi in (("rounds", MAX_ROUNDS), ("trials", MAX_TRIALS), ("workers", MAX_WORKERS),
+        for k, hi in (("rounds", MAX_ROUNDS), ("trials", MAX_TRIALS), ("detour_trials", MAX_TRIALS),
+                      ("workers", MAX_WORKERS),
                       ("neighbours", 20), ("eval_trials", MAX_TRIALS)):
             C.check_at_most(getattr(self, k), hi, k)
         try:
@@ -300,7 +304,7 @@ def _refine(cfg, out_dir: Path, scene, model, fit_cfg, base, plans, progress: bo
         if todo:
             jobs, meta = [], []
             for p in todo:
-                for s in refine_seeds(cfg.seed, p["path_id"], cfg.trials, forbidden):
+                for s in refine_seeds(cfg.seed, p["path_id"], _n(cfg, p), forbidden):
                     jobs.append((p["cells"], s))
                     meta.append((p["path_id"], s))
             recs = fly_paths(resolve(cfg.scene), jobs, cfg.workers, desc=f"refine round {r}", progress=progress,
@@ -313,7 +317,7 @@ def _refine(cfg, out_dir: Path, scene, model, fit_cfg, base, plans, progress: bo
                                                                    "hash": p["hash"]})
         for p in round_plan:
             tr, meta = read_shard(rd / f"path_{p['path_id']}.npz")
-            if meta.get("hash") != p["hash"] or len(tr) != cfg.trials:
+            if meta.get("hash") != p["hash"] or len(tr) != _n(cfg, p):
                 raise ValueError(f"{rd}/path_{p['path_id']}.npz is not this round's path or trial count; "
                                  "use another --out")
             got.append(tr)
@@ -359,6 +363,11 @@ def _refine(cfg, out_dir: Path, scene, model, fit_cfg, base, plans, progress: bo
                "planned": [x for x in rows if x["kind"] == "planned"]}
     atomic.write_text(out_dir / FINISHED, json.dumps(summary, indent=2))  # last: marks the run finished
     return out_dir
+
+
+def _n(cfg: RefineConfig, p: dict) -> int:
+    """Trials of path ``p`` of a round plan."""
+    return cfg.trials if p["kind"] == "planned" else cfg.detour_trials
 
 
 def risk_of(model, ctx, cells) -> float:
