@@ -29,7 +29,6 @@ extends it by one step without re-walking the history.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import product
 
 import numpy as np
 
