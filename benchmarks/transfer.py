@@ -67,9 +67,8 @@ from training import atomic
 from training import config as C
 from training.collect_trials import fly_paths, plan_paths, resolve, trial_seed
 from training.evaluate import CALIBRATION_TOLERANCE
-from training.fit_risk import FitConfig, load_plans, split_trials, trial_batch
+from training.fit_risk import FitConfig, model_trials, split_trials, trial_batch
 from training.metrics import brier, ci_gap, ece, per_path
-from training.shards import PLAN_FILE, ShardPlan, Trials, load_trials
 
 FIT_CONFIG = "configs/fit_risk.yaml"
 CURVES = "configs/risk_curves.yaml"
@@ -207,28 +206,6 @@ def fit_config(model: LearnedRisk, model_path: Path) -> FitConfig:
     return C.load(FitConfig, None, run)
 
 
-def training_trials(cfg: FitConfig, model: LearnedRisk, model_path: Path) -> tuple[Trials, dict[int, dict]]:
-    """The model's own training trials (all shards of ``collect.out``) and their plan.
-
-    Raises ValueError naming the folder and the command that makes it when it is missing or
-    incomplete, and (:class:`training.shards.ShardError`) naming a shard that is not of the
-    model's collection (another collection hash) or not of the folder's plan."""
-    folder = resolve(cfg.collect.out)
-    make = "make them with `python training/fit_risk.py" + (
-        "`" if cfg.name == "default" else f" --config <the config of run {cfg.name!r}>`") + " (it resumes a partial one)"
-    plan = ShardPlan.load(folder)
-    if plan is None:
-        raise ValueError(f"--free-width: the training trials of {model_path} (collect.out = {folder}) are missing, "
-                         f"no {PLAN_FILE} there: {make}")
-    have = len(list(folder.glob("shard_*.npz")))
-    if have < len(plan):
-        raise ValueError(f"--free-width: the training trials in {folder} are incomplete ({have} of {len(plan)} "
-                         f"shards): {make}")
-    h = model.config.get("scene_config_hash")
-    trials, _ = load_trials(folder, expect={"collect_hash": h} if h is not None else None)
-    return trials, load_plans(folder)
-
-
 def cause_sets(causes: dict[str, list[str]], names: tuple[str, ...]) -> dict[str, list[str]]:
     """The run's cause sets (failure reason -> element names) for a model of heads ``names``:
     restricted to ``names``, and with the free width, if it is one of them, added to the sets
@@ -252,7 +229,7 @@ def refit(model: LearnedRisk, model_path: Path) -> dict:
     sets, ``fit`` (epochs, losses) and ``in_scene``: ECE / Brier on the training scene's
     held-out eval trials of the model and of the refit."""
     cfg = fit_config(model, model_path)
-    trials, plans = training_trials(cfg, model, model_path)
+    trials, plans = model_trials(cfg, model, model_path, "--free-width")
     ctx = scene_context(cfg.collect.scene, cfg.collect.physics)
     masks = split_trials(trials, plans, cfg.seed, cfg.model.val_fraction)
     own_names = tuple(model.feature_names)

@@ -37,7 +37,9 @@ def test_refine_runs_rounds_and_never_touches_held_out_data(fit_run, tmp_path, m
     real = refine.refit
 
     def spy(fit_cfg, base, plans, extra, model_config):
-        is_train, is_val, is_eval = refine.training_masks(base, plans, fit_cfg.seed, fit_cfg.model.val_fraction)
+        from training.fit_risk import split_trials
+
+        is_train, is_val, is_eval = split_trials(base, plans, fit_cfg.seed, fit_cfg.model.val_fraction)
         seen["eval_ids"] = set(base.path_id[is_eval].tolist())
         seen["extra_ids"] = {int(p) for t in extra for p in t.path_id}
         seen["extra_seeds"] = {int(s) for t in extra for s in t.seed}

@@ -41,7 +41,7 @@ from training.collect_trials import (
 from training.executor import ExecutorError, add_arguments
 from training.log import LOGGER, add_quiet, quiet_requested, setup
 from training.metrics import brier, ece, per_path
-from training.shards import Trials, load_trials
+from training.shards import PLAN_FILE, ShardPlan, Trials, load_trials
 
 __all__ = ["ModelConfig", "FitConfig", "main", "DEFAULT_CAUSES", "load_plans", "split_trials", "trial_batch",
            "input_rows", "METRICS"]
@@ -236,6 +236,29 @@ def trial_batch(trials: Trials, causes: dict, names: tuple[str, ...] = tuple(ris
 def load_plans(trial_dir: Path) -> dict[int, dict]:
     """The path plan of a trial folder (``plan.json``), by path id."""
     return {p["path_id"]: p for p in json.loads((Path(trial_dir) / "plan.json").read_text())["paths"]}
+
+
+def model_trials(cfg: FitConfig, model, model_path: Path, who: str) -> tuple[Trials, dict[int, dict]]:
+    """The model's own training trials (all shards of ``collect.out`` of its fit config
+    ``cfg``) and their plan; ``who`` (the flag or key asking) starts every error.
+
+    Raises ValueError naming the folder and the command that makes it when it is missing or
+    incomplete, and (:class:`training.shards.ShardError`) naming a shard that is not of the
+    model's collection (another collection hash) or not of the folder's plan."""
+    folder = resolve(cfg.collect.out)
+    make = "make them with `python training/fit_risk.py" + (
+        "`" if cfg.name == "default" else f" --config <the config of run {cfg.name!r}>`") + " (it resumes a partial one)"
+    plan = ShardPlan.load(folder)
+    if plan is None:
+        raise ValueError(f"{who}: the training trials of {model_path} (collect.out = {folder}) are missing, "
+                         f"no {PLAN_FILE} there: {make}")
+    have = len(list(folder.glob("shard_*.npz")))
+    if have < len(plan):
+        raise ValueError(f"{who}: the training trials in {folder} are incomplete ({have} of {len(plan)} "
+                         f"shards): {make}")
+    h = model.config.get("scene_config_hash")
+    trials, _ = load_trials(folder, expect={"collect_hash": h} if h is not None else None)
+    return trials, load_plans(folder)
 
 
 def split_trials(trials: Trials, plans: dict[int, dict], seed: int, val_fraction: float):

@@ -55,7 +55,7 @@ from training.log import LOGGER, add_quiet, quiet_requested, setup
 from training.metrics import ci_gap, wilson_interval
 from training.shards import Trials, read_shard, write_shard
 
-__all__ = ["RefineConfig", "main", "detours", "refine_seeds", "training_masks", "PATH_ID_BASE"]
+__all__ = ["RefineConfig", "main", "detours", "refine_seeds", "refit", "PATH_ID_BASE"]
 
 PATH_ID_BASE = 1_000_000
 """Refine path ids start here (round r, task t, path j: ``BASE + 10_000 r + 100 t + j``);
@@ -162,21 +162,13 @@ def refine_seeds(seed: int, path_id: int, n: int, forbidden: set[int]) -> list[i
     return out
 
 
-def training_masks(trials: Trials, plans: dict[int, dict], seed: int, val_fraction: float):
-    """(train, validation, held-out) masks of the model's own collection, exactly as
-    fit_risk.py split it (:func:`training.fit_risk.split_trials`)."""
-    from training.fit_risk import split_trials
-
-    return split_trials(trials, plans, seed, val_fraction)
-
-
 def refit(fit_cfg, base: Trials, plans: dict[int, dict], extra: list[Trials], model_config: dict):
     """The model's fit (its settings and seed) on its own training trials plus ``extra``
     (refine trials: training only); validation as fit_risk.py's. Returns the model."""
     from risk.decomposed_fit import fit_decomposed, path_set
-    from training.fit_risk import input_rows, trial_batch
+    from training.fit_risk import input_rows, split_trials, trial_batch
 
-    is_train, is_val, _ = training_masks(base, plans, fit_cfg.seed, fit_cfg.model.val_fraction)
+    is_train, is_val, _ = split_trials(base, plans, fit_cfg.seed, fit_cfg.model.val_fraction)
     train = Trials.concat([base.select(is_train), *extra])
     val = base.select(is_val)
     names = fit_cfg.feature_names
@@ -210,19 +202,15 @@ def _check_model(cfg: RefineConfig, model, model_file: Path):
 
 
 def _base_trials(fit_cfg, model, model_file: Path):
-    from training.fit_risk import load_plans
-    from training.shards import PLAN_FILE, ShardPlan, load_trials
+    """The model's own collection (:func:`training.fit_risk.model_trials`), checked to leave
+    refine's path ids free."""
+    from training.fit_risk import model_trials
 
-    folder = resolve(fit_cfg.collect.out)
-    plan = ShardPlan.load(folder)
-    if plan is None or len(list(folder.glob("shard_*.npz"))) < len(plan):
-        raise ValueError(f"fit_run: the training trials of {model_file} (collect.out = {folder}) are missing or "
-                         f"incomplete (no complete {PLAN_FILE} collection): run python training/fit_risk.py")
-    h = model.config.get("scene_config_hash")
-    trials, _ = load_trials(folder, expect={"collect_hash": h} if h is not None else None)
+    trials, plans = model_trials(fit_cfg, model, model_file, "fit_run")
     if len(trials) and int(trials.path_id.max()) >= PATH_ID_BASE:
-        raise ValueError(f"collection {folder} has path ids >= {PATH_ID_BASE}, which refine.py's paths use")
-    return trials, load_plans(folder)
+        raise ValueError(f"collection {resolve(fit_cfg.collect.out)} has path ids >= {PATH_ID_BASE}, "
+                         "which refine.py's paths use")
+    return trials, plans
 
 
 # -- the run --------------------------------------------------------------------------------------
@@ -346,8 +334,7 @@ def _refine(cfg, out_dir: Path, scene, model, fit_cfg, base, plans, progress: bo
         if mf.is_file():
             model = load_model(mf)
         else:
-            LOGGER.info("round %d: refitting on %d training + %d refine trials", r,
-                        int(training_masks(base, plans, fit_cfg.seed, fit_cfg.model.val_fraction)[0].sum()),
+            LOGGER.info("round %d: refitting on the training trials + %d refine trials", r,
                         sum(len(t) for t in extra))
             mc = dict(model.config) | {"refine": {"round": r, "refine_trials": sum(len(t) for t in extra),
                                                   "fit_run": cfg.fit_run}}
