@@ -68,7 +68,7 @@ from training import config as C
 from training.collect_trials import fly_paths, plan_paths, resolve, trial_seed
 from training.evaluate import CALIBRATION_TOLERANCE
 from training.fit_risk import FitConfig, model_trials, split_trials, trial_batch
-from training.metrics import brier, ci_gap, ece, per_path
+from training.metrics import brier, ci_gap, ece, ece_null, per_path
 
 FIT_CONFIG = "configs/fit_risk.yaml"
 CURVES = "configs/risk_curves.yaml"
@@ -128,14 +128,14 @@ def planned_paths(scene: Path, physics: str | None, model, kappa: float) -> list
     learned ones with ``model``), in the scene's grid under the simulator overlay
     ``physics``. ``path_id`` is the viewpoint's index, so every planner's path to a viewpoint
     is flown with the same trial seeds."""
-    from training.evaluate import _plan
+    from training.evaluate import plan_task
 
     overlay = None if physics is None else resolve(str(physics))
     sc = envs.Scene(envs.load_config(resolve(str(scene)), overlay=overlay))
     plans = []
     for i, (task, goal) in enumerate(sc.viewpoint_cells.items()):
         for method in PLANNERS:
-            cells, secs = _plan(method, sc, model, sc.start_cell, goal, kappa)
+            cells, secs = plan_task(method, sc, model, sc.start_cell, goal, kappa)
             plans.append({"path_id": i, "task": task, "family": method, "cells": np.asarray(cells),
                           "plan_seconds": secs})
     return plans
@@ -382,6 +382,11 @@ def main(argv: list[str] | None = None) -> dict:
               "within_tolerance": sum(r["within_tolerance"] for r in rows), "per_path": rows}
     if coverage is not None:
         result["interval"] = coverage
+    trials = np.full(len(rows), failed.shape[1])
+    result["ece_null_binomial"] = ece_null(pred["learned"], trials, 0.0, observed=result["learned"]["ece"], seed=a.seed)
+    if getattr(model, "dispersion", None) is not None:
+        result["ece_null"] = ece_null(pred["learned"], trials, float(model.dispersion),
+                                      observed=result["learned"]["ece"], seed=a.seed)
     if a.planners:
         result["mode"] = "planners"
         result["kappa"] = a.kappa

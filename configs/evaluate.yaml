@@ -8,6 +8,7 @@ trials: 200
 seed: 1000
 fit_run: runs/default       # python training/fit_risk.py (the main job: six elements + interaction)
 refined_run: runs/refine   # python training/refine.py (risk_aware_refined)
+predict_with: refined      # the model that predicts the hand-set, additive and shortest paths' risk
 rl_run: runs/rl
 rl_task_runs:      # rl_per_task: agents trained on one task each
   green: runs/rl_green   # python training/train_rl.py --out runs/rl_green "tasks=[green]"

@@ -9,8 +9,14 @@ collect:
   # pair elements need (a pair table has up to 16 x 16 cells); the job stays under 15 min.
   train_paths: 640      # fitting paths, split by path into train / validation
   train_trials: 5
-  eval_paths: 30        # held-out paths for calibration (first two: the viewpoints)
-  eval_trials: 200
+  # Held-out paths for calibration (first two: the viewpoints). Many paths, few trials each
+  # (issue 28): trials of one path share its features, so with 30 paths a bin of predicted
+  # risk holds a few, and their own deviations (the path over-dispersion phi) do not average
+  # out: an exactly calibrated model would show ECE 0.055 on 30 x 200 at phi 0.136, 0.023 on
+  # 200 x 30 (benchmarks/ece_floor.py on the earlier fit). The same 6,000 trials; the
+  # planned paths are scored with 200 trials each by evaluate.py and refine.py.
+  eval_paths: 200
+  eval_trials: 30
   max_states: 20
   shard_trials: 100
 model:

@@ -3,6 +3,9 @@ name: refine
 fit_run: runs/default      # the main job's model: python training/fit_risk.py
 scene: configs/staircase.yaml
 tasks: [green, red]
+# the other planners' paths (no learned model: the same every round), flown `trials` times
+# each, trained on and checked beside the learned planner's: the routes it must rank right
+rivals: [risk_aware_default, additive, shortest]
 rounds: 4                  # round cap
 trials: 200                # of each planned path per round (as many as evaluate.py flies)
 neighbours: 2              # one-move detours of each planned path, flown beside it

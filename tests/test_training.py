@@ -249,9 +249,15 @@ def test_results_table_and_readme_block(tmp_path):
     }}}
     table = markdown(results)
     assert "| green | risk_aware_learned | 0.700 [0.397, 0.892] | 0.310 (in CI) |" in table
-    assert "1 of 1 planned paths" in table
+    assert "by the learned model: 1 of 1." in table
     over = {"tasks": {"red": {"additive": d | {"predicted_risk": 0.65, "plan_seconds": 0.1}}}}
-    assert "0.650 (over by 0.047)" in markdown(over) and "0 of 1 planned paths" in markdown(over)
+    assert "0.650 (over by 0.047)" in markdown(over) and "by the learned model: 0 of 1." in markdown(over)
+    both = {"tasks": {"red": {"risk_aware_learned": d | {"predicted_risk": 0.31, "plan_seconds": 0.1,
+                                                         "predicted_by": "learned"},
+                              "additive": d | {"predicted_risk": 0.65, "plan_seconds": 0.1, "predicted_by": "refined"}}}}
+    t2 = markdown(both)
+    assert "0.650 (over by 0.047) [refined]" in t2 and "(learned, pessimistic rows): 1 of 1" in t2
+    assert "the other planners' paths): 0 of 1." in t2
     assert "oscillation 2, stuck 1" in table and "n/a (closed loop)" in table
     readme = tmp_path / "README.md"
     readme.write_text(f"intro\n{README_START}\nold\n{README_END}\ntail\n")
@@ -542,3 +548,30 @@ def test_wilson_interval_holds_the_observed_rate_exactly():
         lo, hi = wilson_interval(k, np.full(n + 1, n))
         assert np.all(lo <= k / n) and np.all(k / n <= hi)
         assert lo[0] == 0.0 and hi[-1] == 1.0
+
+
+def test_ece_of_counts_is_ece_on_the_trials_and_the_null_floor_behaves():
+    from training.metrics import ece, ece_null, ece_of_counts
+
+    rng = np.random.default_rng(3)
+    r = rng.uniform(0, 1, 12)
+    n = rng.integers(1, 30, 12)
+    k = rng.binomial(n, rng.uniform(0, 1, 12))
+    pred = np.repeat(r, n)
+    y = np.concatenate([np.r_[np.ones(a), np.zeros(b - a)] for a, b in zip(k, n)])
+    assert ece_of_counts(k, n, r) == pytest.approx(ece(pred, y), abs=1e-12)
+    # a calibrated model on many trials per path: the floor vanishes; path over-dispersion raises it
+    few = ece_null(r, np.full(12, 10), 0.0, seed=1)
+    many = ece_null(r, np.full(12, 100_000), 0.0, seed=1)
+    wide = ece_null(r, np.full(12, 100_000), 0.2, seed=1)
+    assert many["median"] < 0.005 < few["median"] and wide["median"] > 0.05
+    assert ece_null(r, np.full(12, 10), 0.0, seed=1) == few  # seeded
+    assert ece_null(r, np.full(12, 100), 0.0, observed=0.5, seed=1)["p_value"] == 0.0
+    for bad, msg in (({"dispersion": 1.0}, "dispersion"), ({"dispersion": float("nan")}, "dispersion"),
+                     ({"draws": 0}, "draws")):
+        with pytest.raises(ValueError, match=msg):
+            ece_null(r, np.full(12, 10), **({"dispersion": 0.0} | bad))
+    with pytest.raises(ValueError, match="predicted must be probabilities"):
+        ece_null(np.r_[r[:-1], 1.5], np.full(12, 10), 0.0)
+    with pytest.raises(ValueError, match="trials >= 1"):
+        ece_null(r, np.zeros(12, int), 0.0)

@@ -63,6 +63,10 @@ README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
 README_FIGURE = "docs/figures/planned_paths.png"
 """Where ``--readme`` also puts the run's ``paths.png`` (the README shows it)."""
 CALIBRATION_TOLERANCE = 0.03
+PREDICTORS = ("refined", "learned")
+"""Values of ``predict_with``."""
+MODEL_FREE = ("risk_aware_default", "additive", "shortest")
+"""The planners that plan without a learned model (their paths are predicted by ``predict_with``'s)."""
 """How far outside the Wilson CI a predicted path risk may lie and still count as calibrated."""
 FINISHED = "results.json"
 """The file the job writes last in its folder: a run folder without it is unfinished."""
@@ -112,6 +116,11 @@ class EvalConfig:
     ``runs/interaction`` is the same model on five times the training paths."""
     refined_run: str = "runs/refine"
     """refine.py output folder (model.pt) of ``risk_aware_refined``."""
+    predict_with: str = "refined"
+    """The learned model that predicts the risk of the paths of the planners that plan without
+    one (risk_aware_default, additive, shortest): ``refined`` (refined_run's, the project's
+    final model) or ``learned`` (fit_run's). A learned planner's path is always predicted by
+    the model it planned on."""
     rl_run: str = "runs/rl"
     """train_rl.py output folder (model.zip, train.json) of the agent of all tasks."""
     rl_task_runs: dict[str, str] = field(default_factory=lambda: {"green": "runs/rl_green", "red": "runs/rl_red"})
@@ -128,6 +137,8 @@ class EvalConfig:
 
     def validate(self) -> None:
         self.planner.validate()
+        if self.predict_with not in PREDICTORS:
+            raise C.ConfigError(f"predict_with must be one of {list(PREDICTORS)}, got {self.predict_with!r}")
         bad = [m for m in self.methods if m not in METHODS]
         if bad or not self.methods:
             raise C.ConfigError(f"methods: unknown or empty {bad}; known: {METHODS}")
@@ -258,7 +269,10 @@ def score_path(cfg: EvalConfig, scene, model, path, seeds, desc: str = "trials",
 
 
 # -- planners ------------------------------------------------------------------------------------
-def _plan(method: str, scene, model, start, goal, kappa: float = 0.0):
+def plan_task(method: str, scene, model, start, goal, kappa: float = 0.0):
+    """The path ``method`` (one of :data:`METHODS` but the RL ones) plans from ``start`` to
+    ``goal`` in ``scene``, and its planning time [s]. The learned planners plan on ``model``
+    (``risk_aware_pessimistic`` on its mean + ``kappa`` std); the others need no model."""
     from planners import AdditivePlanner, RiskAwarePlanner, ShortestPathPlanner
 
     ctx, conn = scene.feature_context, scene.cfg.grid.connectivity
@@ -334,11 +348,12 @@ def main(cfg: EvalConfig, out: str | Path | None = None, progress: bool = True, 
                              "has no ensemble to be pessimistic over; fit a decomposed model "
                              "(model.interaction=pairs) or drop risk_aware_pessimistic from methods")
         refined = None
-        if "risk_aware_refined" in cfg.methods:
+        if "risk_aware_refined" in cfg.methods or (cfg.predict_with == "refined" and set(MODEL_FREE) & set(cfg.methods)):
             rf = resolve(cfg.refined_run) / "model.pt"
             if not rf.is_file():
                 raise ValueError(f"refined_run {cfg.refined_run!r} has no model.pt: run python training/refine.py "
-                                 "(it writes runs/refine), or drop risk_aware_refined from methods")
+                                 "(it writes runs/refine), or drop risk_aware_refined from methods and set "
+                                 "predict_with=learned")
             refined = load_model(rf)
         (out_dir / FINISHED).unlink(missing_ok=True)  # an earlier run's finish mark: unfinished until ours
         atomic.write_text(out_dir / "config.yaml", yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
@@ -369,9 +384,13 @@ def _evaluate(cfg: EvalConfig, out_dir: Path, scene, model, progress: bool, read
                 }
             else:
                 own = refined if method == "risk_aware_refined" else model  # the model it planned on
-                path, secs = _plan(method, scene, own, start, goal, cfg.planner.kappa)
-                d = score_path(cfg, scene, own, path, seeds, desc=f"{task}/{method}", progress=progress)
+                path, secs = plan_task(method, scene, own, start, goal, cfg.planner.kappa)
+                by = ("refined" if method == "risk_aware_refined" else "learned") if method not in MODEL_FREE \
+                    else cfg.predict_with
+                d = score_path(cfg, scene, refined if by == "refined" else model, path, seeds,
+                               desc=f"{task}/{method}", progress=progress)
                 d["plan_seconds"] = secs
+                d["predicted_by"] = by
             task_res[method] = d
         results["tasks"][task] = task_res
     table = markdown(results)
@@ -397,7 +416,7 @@ def markdown(results: dict) -> str:
         "| task | method | success rate [95% CI] | predicted risk (learned r_k) | observed failure [95% CI] | main failure reasons | compute |",
         "|---|---|---|---|---|---|---|",
     ]
-    planned: list[bool] = []
+    planned: dict[str, list[bool]] = {}
     for task, per in results["tasks"].items():
         for m, d in per.items():
             reasons = ", ".join(f"{k} {v}" for k, v in sorted(d["failure_reasons"].items(), key=lambda kv: -kv[1])[:3])
@@ -407,7 +426,9 @@ def markdown(results: dict) -> str:
                 gap = ci_gap(d["predicted_risk"], d["failure_ci"])
                 verdict = "in CI" if gap == 0 else f"{'over' if gap > 0 else 'under'} by {abs(gap):.3f}"
                 pred = f"{d['predicted_risk']:.3f} ({verdict})"
-                planned.append(abs(gap) <= CALIBRATION_TOLERANCE)
+                planned.setdefault(d.get("predicted_by", "learned"), []).append(abs(gap) <= CALIBRATION_TOLERANCE)
+                if d.get("predicted_by") == "refined" and m != "risk_aware_refined":
+                    pred += " [refined]"
             if "plan_seconds" in d:
                 cost = f"plan {d['plan_seconds'] * 1e3:.0f} ms"
             else:
@@ -420,8 +441,13 @@ def markdown(results: dict) -> str:
     n = next(iter(next(iter(results["tasks"].values())).values()))["trials"]
     lines.append(f"\n{n} trials per task and method.")
     if planned:
-        lines.append(f"Predicted risk inside the observed failure rate's 95% CI, or within {CALIBRATION_TOLERANCE}"
-                     f" of it: {sum(planned)} of {len(planned)} planned paths.")
+        names = {"learned": "fit_run's mean model (learned, pessimistic rows)",
+                 "refined": "the refined model (refined row; [refined]: the other planners' paths)"}
+        if set(planned) == {"learned"}:
+            names["learned"] = "the learned model"
+        counts = "; ".join(f"by {names[k]}: {sum(v)} of {len(v)}" for k, v in planned.items())
+        lines.append(f"Planned paths whose predicted risk is inside the observed failure rate's 95% CI, or within "
+                     f"{CALIBRATION_TOLERANCE} of it, {counts}.")
     return "\n".join(lines) + "\n"
 
 

@@ -40,7 +40,7 @@ from training.collect_trials import (
 )
 from training.executor import ExecutorError, add_arguments
 from training.log import LOGGER, add_quiet, quiet_requested, setup
-from training.metrics import brier, ece, per_path
+from training.metrics import brier, ece, ece_null, per_path
 from training.shards import PLAN_FILE, ShardPlan, Trials, load_trials
 
 __all__ = ["ModelConfig", "FitConfig", "main", "DEFAULT_CAUSES", "load_plans", "split_trials", "trial_batch",
@@ -411,6 +411,7 @@ def _fit(cfg: FitConfig, out_dir: Path, trial_dir: Path, t0: float, t_collect: f
     }
     if "interval_low" in next(iter(paths.values())):
         metrics["interval"] = interval_coverage(paths)
+    metrics |= ece_floor(paths, metrics["ece"], getattr(model, "dispersion", None), cfg.seed)
     if black_box is not None:
         bb_shares = _shares(black_box.model, eval_rows, weights)
         metrics["black_box"] = {"ece": ece(pred["black_box"], y), "brier": brier(pred["black_box"], y),
@@ -433,6 +434,18 @@ def _fit(cfg: FitConfig, out_dir: Path, trial_dir: Path, t0: float, t_collect: f
 def _shares(model, rows: dict, weights: dict) -> dict[str, float]:
     """:func:`risk.element_shares` over held-out paths, each counted once per trial."""
     return risk.element_shares(model, list(rows.values()), [weights[p] for p in rows])
+
+
+def ece_floor(paths: dict, observed: float, dispersion: float | None, seed: int) -> dict:
+    """What ECE an exactly calibrated model would show on these held-out paths
+    (:func:`training.metrics.ece_null`): ``ece_null_binomial`` with binomial noise only, and
+    ``ece_null`` with the model's own path over-dispersion too (decomposed models)."""
+    r = [d["predicted"] for d in paths.values()]
+    n = [d["trials"] for d in paths.values()]
+    out = {"ece_null_binomial": ece_null(r, n, 0.0, observed=observed, seed=seed)}
+    if dispersion is not None:
+        out["ece_null"] = ece_null(r, n, float(dispersion), observed=observed, seed=seed)
+    return out
 
 
 def interval_coverage(paths: dict) -> dict:

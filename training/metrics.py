@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import norm
 
-__all__ = ["wilson_interval", "brier", "ece", "per_path", "ci_gap"]
+__all__ = ["wilson_interval", "brier", "ece", "ece_of_counts", "ece_null", "per_path", "ci_gap"]
 
 
 def wilson_interval(failures, n, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
@@ -49,6 +49,59 @@ def ece(pred, outcome, bins: int = 10) -> float:
         if m.any():
             total += m.sum() / len(p) * abs(p[m].mean() - y[m].mean())
     return float(total)
+
+
+def ece_of_counts(failures, trials, predicted, bins: int = 10) -> np.ndarray:
+    """:func:`ece` of paths flown ``trials[j]`` times with ``failures[..., j]`` failures, all
+    trials of path j predicted ``predicted[j]``: the same number as ece() on the trials,
+    for a batch of failure counts at once (leading axes)."""
+    r, n = np.asarray(predicted, float), np.asarray(trials, float)
+    idx = np.minimum((r * bins).astype(int), bins - 1)
+    onehot = (idx[:, None] == np.arange(bins)[None]).astype(float)  # (paths, bins)
+    gap = np.abs(np.asarray(failures, float) @ onehot - (n * r) @ onehot)  # per bin |failures - expected|
+    return gap.sum(axis=-1) / n.sum()
+
+
+def ece_null(predicted, trials, dispersion: float, observed: float | None = None, bins: int = 10,
+             draws: int = 4000, seed: int = 0) -> dict:
+    """The ECE that an exactly calibrated model would show on this design, by simulation.
+
+    The design is the held-out set as it is: path ``j`` has the model's risk ``predicted[j]``
+    and was flown ``trials[j]`` times. Under the model, path j's true failure rate is
+    Beta with mean predicted[j] and variance ``dispersion`` * r (1 - r) (the model's own
+    path-level over-dispersion phi, fitted on validation paths; 0 = binomial) and its failures
+    are binomial; each of ``draws`` draws (numpy, seeded) is scored with :func:`ece`'s bins.
+    Returns the mean, median, 5% and 95% points of that ECE and, given the ``observed`` ECE,
+    ``p_value``: the share of draws at least as large (small: miscalibration beyond what
+    the model's own over-dispersion and the finite design explain).
+
+    With few paths the floor is high: a path's own deviation from the mean rate does not
+    average out within a bin of a few paths."""
+    r = np.asarray(predicted, float)
+    n = np.asarray(trials, dtype=np.int64)
+    if r.ndim != 1 or r.shape != n.shape or r.size == 0:
+        raise ValueError("ece_null needs equal-length, non-empty predicted and trials")
+    if np.any(~np.isfinite(r)) or np.any((r < 0) | (r > 1)):
+        raise ValueError("ece_null: predicted must be probabilities in [0, 1]")
+    if np.any(n < 1):
+        raise ValueError("ece_null: every path needs trials >= 1")
+    if not (np.isfinite(dispersion) and 0 <= dispersion < 1):
+        raise ValueError(f"ece_null: dispersion must be in [0, 1), got {dispersion!r}")
+    if type(draws) is not int or draws < 1:
+        raise ValueError(f"ece_null: draws must be an int >= 1, got {draws!r}")
+    rng = np.random.default_rng(seed)
+    q = np.broadcast_to(r, (draws, r.size))
+    if dispersion > 0:
+        c = 1.0 / dispersion - 1.0
+        a, b = np.maximum(r * c, 1e-12), np.maximum((1 - r) * c, 1e-12)
+        q = rng.beta(np.broadcast_to(a, q.shape), np.broadcast_to(b, q.shape))
+    e = ece_of_counts(rng.binomial(n, q), n, r, bins)
+    out = {"dispersion": float(dispersion), "draws": draws, "mean": float(e.mean()), "median": float(np.median(e)),
+           "p05": float(np.percentile(e, 5)), "p95": float(np.percentile(e, 95))}
+    if observed is not None:
+        out["observed"] = float(observed)
+        out["p_value"] = float((e >= observed).mean())
+    return out
 
 
 def per_path(path_id, pred, outcome) -> dict[int, dict]:

@@ -6,14 +6,20 @@ where it is most often wrong. Here, in rounds:
 
 1. plan every task (start -> viewpoint) with the current model (exact tether-aware search on
    the ensemble's mean model; ``kappa`` > 0: on its upper model);
-2. fly the planned path ``trials`` times and ``neighbours`` one-move detours of it (one
+2. fly the planned path ``trials`` times, ``neighbours`` one-move detours of it (one
    interior state replaced by another free cell adjacent to both of its neighbours: the
-   paths a small change of the model would pick instead) ``detour_trials`` times each;
-3. if every planned path's predicted risk is inside its observed Wilson 95% CI or within
-   ``tolerance`` of it, stop: the current model is the refined one;
-4. else add the round's trials to the *training* trials (never to validation or the
+   paths a small change of the model would pick instead) ``detour_trials`` times each, and
+   the paths the ``rivals`` (the planners that need no learned model: hand-set curves,
+   additive, shortest) pick for the task ``trials`` times each: the routes the model would
+   have to rank right to pick the best one. A path (by its cells) already flown in an
+   earlier round, or earlier in the round, is not flown again: its trials count for it;
+3. if every planned and rival path's predicted risk is inside its observed Wilson 95% CI
+   (all its trials so far) or within ``tolerance`` of it, stop: the current model is the
+   refined one;
+4. else add the round's new trials to the *training* trials (never to validation or the
    held-out evaluation paths), refit with the model's own fit settings, and go on, up to
-   ``rounds`` rounds (the last refit is then the refined model, its plans unchecked).
+   ``rounds`` rounds (the last refit is then the refined model, its plans unchecked). A
+   round that flies no new path stops: a refit on the same trials changes nothing.
 
 The model's own collection (``collect.out`` of the fit_risk.py run stored in the model file)
 is reused as it is: same train / validation / held-out split (``training.fit_risk``), same
@@ -61,6 +67,9 @@ PATH_ID_BASE = 1_000_000
 """Refine path ids start here (round r, task t, path j: ``BASE + 10_000 r + 100 t + j``);
 a collection whose path ids reach it is refused."""
 FINISHED = "refine.json"
+RIVALS = ("risk_aware_default", "additive", "shortest")
+"""The planners of ``training.evaluate`` that plan without the learned model, so their
+paths are the same every round."""
 MAX_ROUNDS = 100
 
 
@@ -78,6 +87,9 @@ class RefineConfig:
     """Simulator overlay: must be the model's (its collect.physics)."""
     tasks: list[str] = field(default_factory=lambda: ["green", "red"])
     """Viewpoint names (goals from the scene's start)."""
+    rivals: list[str] = field(default_factory=lambda: list(RIVALS))
+    """Planners (of :data:`RIVALS`) whose path to each task is flown ``trials`` times beside
+    the learned planner's, trained on, and checked: [] checks the learned planner's own only."""
     rounds: int = 4
     """Round cap (>= 1)."""
     trials: int = 200
@@ -121,6 +133,11 @@ class RefineConfig:
         C.check_seed(self.eval_seed, "eval_seed")
         if not self.tasks:
             raise C.ConfigError("tasks must name at least one viewpoint")
+        if not isinstance(self.rivals, list):
+            raise C.ConfigError(f"rivals must be a list of planners, got {self.rivals!r}")
+        bad = [m for m in self.rivals if m not in RIVALS]
+        if bad or len(set(self.rivals)) != len(self.rivals):
+            raise C.ConfigError(f"rivals: unknown or repeated {bad or self.rivals}; known: {list(RIVALS)}")
 
 
 # -- pieces ---------------------------------------------------------------------------------------
@@ -250,45 +267,33 @@ def main(cfg: RefineConfig, out: str | Path | None = None, progress: bool = True
 
 
 def _refine(cfg, out_dir: Path, scene, model, fit_cfg, base, plans, progress: bool) -> Path:
-    from planners import RiskAwarePlanner
     from risk.learned import load_model
 
     t0 = time.perf_counter()
-    ctx, conn = scene.feature_context, scene.cfg.grid.connectivity
+    ctx = scene.feature_context
     forbidden = {s for t in cfg.tasks for s in task_seeds(scene, t, cfg.eval_seed, cfg.eval_trials)}
     task_index = {t: i for i, t in enumerate(sorted(scene.viewpoint_cells))}
     extra: list[Trials] = []
+    flown: dict[str, tuple[int, int, int]] = {}  # path hash -> (round, path id, trials) of its shard
     rows: list[dict] = []
     status, spent = "round cap reached", 0
     for r in range(1, cfg.rounds + 1):
         rd = out_dir / f"round_{r}"
         rd.mkdir(exist_ok=True)
-        # 1. plan (recorded; a resumed round checks it plans the same)
-        round_plan = []
-        for task in cfg.tasks:
-            goal = scene.viewpoint_cells[task]
-            t1 = time.perf_counter()
-            els = model.elements(ctx, goal=goal, kappa=cfg.kappa)
-            path = RiskAwarePlanner(ctx.grid, els, connectivity=conn, traverse="exact").plan(scene.start_cell, goal).path
-            secs = time.perf_counter() - t1
-            rng = np.random.default_rng([cfg.seed, r, task_index[task]])
-            cands = [("planned", path)] + [("detour", q) for q in detours(ctx.grid, path, conn, cfg.neighbours, rng)]
-            for j, (kind, cells) in enumerate(cands):
-                pid = PATH_ID_BASE + 10_000 * r + 100 * task_index[task] + j
-                round_plan.append({"task": task, "kind": kind, "path_id": pid, "cells": np.asarray(cells).tolist(),
-                                   "hash": path_hash(cells), "plan_seconds": secs if kind == "planned" else None})
+        round_plan = _round_plan(cfg, r, scene, model, task_index, flown)
         pf = rd / "plan.json"
         if pf.is_file():
             old = json.loads(pf.read_text())
-            if [(p["path_id"], p["hash"]) for p in old] != [(p["path_id"], p["hash"]) for p in round_plan]:
+            if [(p["path_id"], p["hash"], p["shard_round"]) for p in old] != \
+                    [(p["path_id"], p["hash"], p["shard_round"]) for p in round_plan]:
                 raise ValueError(f"{pf}: the resumed round plans other paths than it recorded (another model or "
                                  "code); use another --out")
             round_plan = old  # as recorded, with the first run's planning times
         else:
             atomic.write_text(pf, json.dumps(round_plan))
-        # 2. fly (one shard per path, written when flown: resume flies only what is missing)
-        got: list[Trials] = []
-        todo = [p for p in round_plan if not (rd / f"path_{p['path_id']}.npz").is_file()]
+        new = list({p["path_id"]: p for p in round_plan if p["shard_round"] == r}.values())  # a path once
+        # 2. fly (one shard per new path, written when flown: resume flies only what is missing)
+        todo = [p for p in new if not (rd / f"path_{p['path_id']}.npz").is_file()]
         if todo:
             jobs, meta = [], []
             for p in todo:
@@ -303,14 +308,12 @@ def _refine(cfg, out_dir: Path, scene, model, fit_cfg, base, plans, progress: bo
                                          [recs[i] for i in idx])
                 write_shard(rd / f"path_{p['path_id']}.npz", tr, {"round": r, "path_id": p["path_id"],
                                                                    "hash": p["hash"]})
-        for p in round_plan:
-            tr, meta = read_shard(rd / f"path_{p['path_id']}.npz")
-            if meta.get("hash") != p["hash"] or len(tr) != _n(cfg, p):
-                raise ValueError(f"{rd}/path_{p['path_id']}.npz is not this round's path or trial count; "
-                                 "use another --out")
-            got.append(tr)
-        spent += sum(len(t) for t in got)
-        # 3. check the planned paths
+        got = [_shard(out_dir, cfg, p) for p in round_plan]
+        fresh = [_shard(out_dir, cfg, p) for p in new]
+        for p in new:
+            flown[p["hash"]] = (r, p["path_id"], p["trials"])
+        spent += sum(len(t) for t in fresh)
+        # 3. check the planned and the rivals' paths (each on all its trials so far)
         ok = True
         for p, tr in zip(round_plan, got):
             pred = float(risk_of(model, ctx, p["cells"]))
@@ -319,14 +322,16 @@ def _refine(cfg, out_dir: Path, scene, model, fit_cfg, base, plans, progress: bo
             gap = ci_gap(pred, (lo, hi))
             row = {"round": r, "task": p["task"], "kind": p["kind"], "path_hash": p["hash"], "states": len(p["cells"]),
                    "predicted": pred, "observed": f / len(tr), "ci": [lo, hi], "trials": len(tr),
-                   "inside_ci": gap == 0.0, "within_tolerance": abs(gap) <= cfg.tolerance, "trials_spent": spent,
+                   "flown_in_round": p["shard_round"], "inside_ci": gap == 0.0,
+                   "within_tolerance": abs(gap) <= cfg.tolerance, "trials_spent": spent,
                    "plan_seconds": p["plan_seconds"]}
             rows.append(row)
-            if p["kind"] == "planned":
+            if p["kind"] != "detour":
                 ok &= row["within_tolerance"]
-        extra += got
-        if ok:
-            status = f"converged in round {r}: every planned path within {cfg.tolerance} of its CI"
+        extra += fresh
+        if ok or not fresh:
+            status = (f"converged in round {r}: every planned and rival path within {cfg.tolerance} of its CI" if ok
+                      else f"stopped in round {r}: no new path to fly, so a refit would change nothing")
             atomic.write_text(rd / "round.json", json.dumps([x for x in rows if x["round"] == r], indent=1))
             break
         # 4. refit on the training trials + every refine trial so far
@@ -347,14 +352,54 @@ def _refine(cfg, out_dir: Path, scene, model, fit_cfg, base, plans, progress: bo
     figure(out_dir / "rounds.png", rows)
     summary = {"status": status, "rounds": max(x["round"] for x in rows), "trials_spent": spent,
                "seconds": time.perf_counter() - t0, "fit_run": cfg.fit_run,
-               "planned": [x for x in rows if x["kind"] == "planned"]}
+               "checked": [x for x in rows if x["kind"] != "detour"]}
     atomic.write_text(out_dir / FINISHED, json.dumps(summary, indent=2))  # last: marks the run finished
     return out_dir
 
 
+def _round_plan(cfg: RefineConfig, r: int, scene, model, task_index: dict, flown: dict) -> list[dict]:
+    """Round ``r``'s paths per task: the learned planner's (``planned``), its detours, the
+    rivals' (``rival:<planner>``). A path flown before (``flown``: hash -> (round, path id,
+    trials)), or earlier in this plan, with at least the trials its kind needs here keeps that
+    shard (``shard_round``, ``path_id``) and is not flown again; one flown with fewer (a detour
+    now planned) is flown anew with its own seeds, and checked on those."""
+    from training.evaluate import plan_task
+
+    ctx, conn, start = scene.feature_context, scene.cfg.grid.connectivity, scene.start_cell
+    seen = dict(flown)
+    out = []
+    for task in cfg.tasks:
+        goal = scene.viewpoint_cells[task]
+        path, secs = plan_task("risk_aware_pessimistic" if cfg.kappa > 0 else "risk_aware_learned", scene, model,
+                               start, goal, cfg.kappa)
+        rng = np.random.default_rng([cfg.seed, r, task_index[task]])
+        cands = [("planned", path, secs)] + [("detour", q, None) for q in detours(ctx.grid, path, conn, cfg.neighbours, rng)]
+        for m in cfg.rivals:
+            q, secs_m = plan_task(m, scene, None, start, goal)
+            cands.append((f"rival:{m}", q, secs_m))
+        for j, (kind, cells, secs_j) in enumerate(cands):
+            h = path_hash(cells)
+            need = cfg.detour_trials if kind == "detour" else cfg.trials
+            if h not in seen or seen[h][2] < need:
+                seen[h] = (r, PATH_ID_BASE + 10_000 * r + 100 * task_index[task] + j, need)
+            shard_round, shard_pid, n = seen[h]
+            out.append({"task": task, "kind": kind, "path_id": shard_pid, "cells": np.asarray(cells).tolist(),
+                        "hash": h, "shard_round": shard_round, "trials": n, "plan_seconds": secs_j})
+    return out
+
+
+def _shard(out_dir: Path, cfg: RefineConfig, p: dict) -> Trials:
+    """The trials of round-plan entry ``p`` (from the round that flew its path), checked."""
+    f = out_dir / f"round_{p['shard_round']}" / f"path_{p['path_id']}.npz"
+    tr, meta = read_shard(f)
+    if meta.get("hash") != p["hash"] or len(tr) != _n(cfg, p):
+        raise ValueError(f"{f} is not this round's path or trial count; use another --out")
+    return tr
+
+
 def _n(cfg: RefineConfig, p: dict) -> int:
-    """Trials of path ``p`` of a round plan."""
-    return cfg.trials if p["kind"] == "planned" else cfg.detour_trials
+    """Trials of path ``p`` of a round plan (in its shard)."""
+    return int(p["trials"])
 
 
 def risk_of(model, ctx, cells) -> float:
@@ -365,18 +410,20 @@ def risk_of(model, ctx, cells) -> float:
 
 
 def markdown(rows: list[dict]) -> str:
-    lines = ["| round | task | path | kind | predicted | observed [95% CI] | within 0.03 | trials spent |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| round | task | path | kind | states | predicted | observed [95% CI] (trials, round flown) | "
+             "within 0.03 | trials spent |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for x in rows:
-        lines.append(f"| {x['round']} | {x['task']} | {x['path_hash']} | {x['kind']} | {x['predicted']:.3f} | "
-                     f"{x['observed']:.3f} [{x['ci'][0]:.3f}, {x['ci'][1]:.3f}] | "
+        lines.append(f"| {x['round']} | {x['task']} | {x['path_hash']} | {x['kind']} | {x['states']} | "
+                     f"{x['predicted']:.3f} | {x['observed']:.3f} [{x['ci'][0]:.3f}, {x['ci'][1]:.3f}] "
+                     f"({x['trials']}, {x['flown_in_round']}) | "
                      f"{'yes' if x['within_tolerance'] else 'no'} | {x['trials_spent']} |")
     return "\n".join(lines) + "\n"
 
 
 def figure(path: Path, rows: list[dict]) -> None:
-    """Per task: the planned path's predicted risk and observed failure rate (Wilson 95% CI)
-    by round."""
+    """Per task: each checked path's (planned, rivals') predicted risk and observed failure
+    rate (Wilson 95% CI) by round."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -384,16 +431,22 @@ def figure(path: Path, rows: list[dict]) -> None:
 
     tasks = sorted({x["task"] for x in rows})
     fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 4), squeeze=False)
+    kinds = list(dict.fromkeys(x["kind"] for x in rows if x["kind"] != "detour"))
     for ax, task in zip(axes[0], tasks):
-        mine = [x for x in rows if x["task"] == task and x["kind"] == "planned"]
-        r = np.array([x["round"] for x in mine])
-        o = np.array([x["observed"] for x in mine])
-        ci = np.array([x["ci"] for x in mine])
-        ax.errorbar(r, o, yerr=[o - ci[:, 0], ci[:, 1] - o], fmt="o", capsize=3, label="observed (95% CI)")
-        ax.plot(r, [x["predicted"] for x in mine], "s--", label="predicted (model of the round)")
-        ax.set(xlabel="round", ylabel="failure probability of the planned path", ylim=(0, 1), title=task,
-               xticks=r)
-        ax.legend(fontsize=8)
+        for k, kind in enumerate(kinds):
+            mine = [x for x in rows if x["task"] == task and x["kind"] == kind]
+            if not mine:
+                continue
+            r = np.array([x["round"] for x in mine]) + 0.12 * (k - (len(kinds) - 1) / 2)
+            o = np.array([x["observed"] for x in mine])
+            ci = np.array([x["ci"] for x in mine])
+            bar = ax.errorbar(r, o, yerr=[o - ci[:, 0], ci[:, 1] - o], fmt="o", capsize=3,
+                              label=f"{kind}: observed (95% CI)")
+            ax.plot(r, [x["predicted"] for x in mine], "s", mfc="none", color=bar[0].get_color(),
+                    label=f"{kind}: predicted")
+        rounds = sorted({x["round"] for x in rows})
+        ax.set(xlabel="round", ylabel="failure probability of the path", ylim=(0, 1), title=task, xticks=rounds)
+        ax.legend(fontsize=6)
     tmp = path.with_name(f".{path.stem}.tmp.png")
     fig.savefig(tmp, dpi=110, bbox_inches="tight")
     plt.close(fig)
