@@ -63,11 +63,11 @@ README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
 README_FIGURE = "docs/figures/planned_paths.png"
 """Where ``--readme`` also puts the run's ``paths.png`` (the README shows it)."""
 CALIBRATION_TOLERANCE = 0.03
+"""How far outside the Wilson CI a predicted path risk may lie and still count as calibrated."""
 PREDICTORS = ("refined", "learned")
 """Values of ``predict_with``."""
 MODEL_FREE = ("risk_aware_default", "additive", "shortest")
 """The planners that plan without a learned model (their paths are predicted by ``predict_with``'s)."""
-"""How far outside the Wilson CI a predicted path risk may lie and still count as calibrated."""
 FINISHED = "results.json"
 """The file the job writes last in its folder: a run folder without it is unfinished."""
 MAX_EPISODE_STEPS = 100_000
@@ -385,8 +385,8 @@ def _evaluate(cfg: EvalConfig, out_dir: Path, scene, model, progress: bool, read
             else:
                 own = refined if method == "risk_aware_refined" else model  # the model it planned on
                 path, secs = plan_task(method, scene, own, start, goal, cfg.planner.kappa)
-                by = ("refined" if method == "risk_aware_refined" else "learned") if method not in MODEL_FREE \
-                    else cfg.predict_with
+                by = cfg.predict_with if method in MODEL_FREE else \
+                    "refined" if method == "risk_aware_refined" else "learned"
                 d = score_path(cfg, scene, refined if by == "refined" else model, path, seeds,
                                desc=f"{task}/{method}", progress=progress)
                 d["plan_seconds"] = secs

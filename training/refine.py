@@ -14,8 +14,8 @@ where it is most often wrong. Here, in rounds:
    have to rank right to pick the best one. A path (by its cells) already flown in an
    earlier round, or earlier in the round, is not flown again: its trials count for it;
 3. if every planned and rival path's predicted risk is inside its observed Wilson 95% CI
-   (all its trials so far) or within ``tolerance`` of it, stop: the current model is the
-   refined one;
+   (on the trials of the round that flew it) or within ``tolerance`` of it, stop: the
+   current model is the refined one;
 4. else add the round's new trials to the *training* trials (never to validation or the
    held-out evaluation paths), refit with the model's own fit settings, and go on, up to
    ``rounds`` rounds (the last refit is then the refined model, its plans unchecked). A
@@ -297,7 +297,7 @@ def _refine(cfg, out_dir: Path, scene, model, fit_cfg, base, plans, progress: bo
         if todo:
             jobs, meta = [], []
             for p in todo:
-                for s in refine_seeds(cfg.seed, p["path_id"], _n(cfg, p), forbidden):
+                for s in refine_seeds(cfg.seed, p["path_id"], p["trials"], forbidden):
                     jobs.append((p["cells"], s))
                     meta.append((p["path_id"], s))
             recs = fly_paths(resolve(cfg.scene), jobs, cfg.workers, desc=f"refine round {r}", progress=progress,
@@ -308,12 +308,13 @@ def _refine(cfg, out_dir: Path, scene, model, fit_cfg, base, plans, progress: bo
                                          [recs[i] for i in idx])
                 write_shard(rd / f"path_{p['path_id']}.npz", tr, {"round": r, "path_id": p["path_id"],
                                                                    "hash": p["hash"]})
-        got = [_shard(out_dir, cfg, p) for p in round_plan]
-        fresh = [_shard(out_dir, cfg, p) for p in new]
+        shards = {(p["shard_round"], p["path_id"]): _shard(out_dir, p) for p in round_plan}
+        got = [shards[p["shard_round"], p["path_id"]] for p in round_plan]
+        fresh = [shards[r, p["path_id"]] for p in new]
         for p in new:
             flown[p["hash"]] = (r, p["path_id"], p["trials"])
         spent += sum(len(t) for t in fresh)
-        # 3. check the planned and the rivals' paths (each on all its trials so far)
+        # 3. check the planned and the rivals' paths (each on the trials of its shard)
         ok = True
         for p, tr in zip(round_plan, got):
             pred = float(risk_of(model, ctx, p["cells"]))
@@ -388,18 +389,13 @@ def _round_plan(cfg: RefineConfig, r: int, scene, model, task_index: dict, flown
     return out
 
 
-def _shard(out_dir: Path, cfg: RefineConfig, p: dict) -> Trials:
+def _shard(out_dir: Path, p: dict) -> Trials:
     """The trials of round-plan entry ``p`` (from the round that flew its path), checked."""
     f = out_dir / f"round_{p['shard_round']}" / f"path_{p['path_id']}.npz"
     tr, meta = read_shard(f)
-    if meta.get("hash") != p["hash"] or len(tr) != _n(cfg, p):
+    if meta.get("hash") != p["hash"] or len(tr) != p["trials"]:
         raise ValueError(f"{f} is not this round's path or trial count; use another --out")
     return tr
-
-
-def _n(cfg: RefineConfig, p: dict) -> int:
-    """Trials of path ``p`` of a round plan (in its shard)."""
-    return int(p["trials"])
 
 
 def risk_of(model, ctx, cells) -> float:
