@@ -207,11 +207,8 @@ class KnotCurve:
 class PairFunction:
     """One learned pair element of the mean model as a callable ``rows -> r``: the hazard is
     bilinear on the (knots_a x knots_b) ``table``, clamped outside it, read from columns
-    ``cols`` of the feature rows.
-
-    :meth:`lower_bound` gives the least ``r`` when some columns hold only lower bounds of
-    their features (a planner's A* bound: the tether is at least as long as the straight
-    line, and has at least 0 contacts).
+    ``cols`` of the feature rows. (It has no A* bound: purified, each of its rows and
+    columns touches 0, so over an unknown tether its least value is 0 or nearly so.)
     """
 
     def __init__(self, knots_a, knots_b, table, cols: tuple[int, int]):
