@@ -25,11 +25,13 @@ model:
   max_epochs: 300
   patience: 25
   # The paper's six curves and stop, plus the pair elements the data ask for (ranked, kept
-  # only when they improve validation NLL by 0.002 nats per trial; at most 8), purified into
+  # only when they improve validation NLL by 0.002 nats per trial with a z-score over
+  # validation paths of at least 1.645, a one-sided 5% test; at most 8), purified into
   # the curves, and an ensemble of 8 bootstrap fits over training paths for the intervals
   # (risk.decomposed_fit; docs/learned-risk.md). The black-box joint head of issue 19 is
   # `interaction: mlp`, fitted beside for comparison (metrics.json, "black_box").
   interaction: pairs
+  min_z: 1.645
   members: 8
   # The stop element (a flag, 1 at a path's last state): the UAV flies through every state
   # but the last, where it brakes to rest and hovers until settled, and that state fails far

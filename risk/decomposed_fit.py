@@ -18,7 +18,8 @@ Steps (EBM's order, :func:`fit_decomposed`):
    are fitted at once, as a batch of independent problems.
 3. **Selection**: in the order of the ranking, a pair is added (curves and kept pairs refitted
    together, warm-started) and kept only when the validation NLL improves by at least
-   ``min_gain`` nats per trial; at most ``max_pairs``.
+   ``min_gain`` nats per trial and that gain is ``min_z`` standard errors from zero, paths
+   being the independent units (:func:`path_gain`); at most ``max_pairs``.
 4. **Ensemble** and **dispersion**: ``members`` refits of the chosen model on bootstrap resamples of the training
    *paths* (each member its own multinomial path counts; member 0 is the plain fit when
    ``members`` is 1), each stopped on the same validation paths; then every member is purified
@@ -66,6 +67,13 @@ class DecomposedFitConfig:
     """Most pairs the selection keeps."""
     min_gain: float = 0.002
     """Validation NLL gain [nats per trial] a pair must bring to be kept."""
+    min_z: float = 1.645
+    """And the z-score the gain must reach over validation paths (:func:`path_gain`): the
+    gain summed per validation path (the unit its trials share), its mean over its standard
+    error. 1.645 (this default) is a one-sided 5% test: a pair is kept only when a gain as
+    large would come from the draw of validation paths alone less than 1 time in 20 (pairs
+    kept on gains of z 0.7-1.4 were the ones that put risk on the wrong levels of the
+    attribution check, docs/learned-risk.md). 0 keeps any gain of ``min_gain``."""
     members: int = 8
     """Ensemble size: bootstrap refits over training paths."""
     smooth: float = 0.001
@@ -95,9 +103,10 @@ class DecomposedFitConfig:
                 raise ValueError(f"model.{k} must be an int >= {lo}, got {v!r}")
         if type(self.max_pairs) is not int or self.max_pairs < 0:
             raise ValueError(f"model.max_pairs must be an int >= 0, got {self.max_pairs!r}")
-        for k in ("min_gain", "smooth"):
-            if not (isinstance(getattr(self, k), (int, float)) and getattr(self, k) >= 0):
-                raise ValueError(f"model.{k} must be a number >= 0, got {getattr(self, k)!r}")
+        for k in ("min_gain", "min_z", "smooth"):
+            v = getattr(self, k)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < float("inf")):
+                raise ValueError(f"model.{k} must be a finite number >= 0, got {v!r}")
         if not (isinstance(self.lr, (int, float)) and 0 < self.lr <= 1):
             raise ValueError(f"model.lr must be in (0, 1], got {self.lr!r}")
 
@@ -457,6 +466,27 @@ def _rank(spec: _Spec, start: np.ndarray, train: _Data, val: _Data, cfg: Decompo
     return best
 
 
+def _path_nll(tables: _Tables, d: _Data) -> np.ndarray:
+    """(G,) member 0's validation NLL summed over each path group's trials (groups sorted)."""
+    with torch.no_grad():
+        row = (tables.row_nll(d)[0] * d.count).numpy()
+    groups, gi = np.unique(d.ps.path_group[d.ps.row_path], return_inverse=True)
+    return np.bincount(gi, weights=row, minlength=len(groups))
+
+
+def path_gain(before: np.ndarray, after: np.ndarray, trials: float) -> tuple[float, float]:
+    """(gain per trial, z): the validation NLL gained from ``before`` to ``after`` (each (G,),
+    summed per path), and the gain over its standard error when paths are the independent
+    units (the per-path differences' sample spread times sqrt(G)). z is +inf for a gain of
+    no spread and 0 for none at all."""
+    d = np.asarray(before, float) - np.asarray(after, float)
+    gain = float(d.sum() / trials)
+    se = float(np.sqrt(len(d)) * d.std(ddof=1) / trials) if len(d) > 1 else 0.0
+    if se == 0.0:
+        return gain, (0.0 if gain == 0 else float(np.copysign(np.inf, gain)))
+    return gain, gain / se
+
+
 def fit_dispersion(model: DecomposedRisk, paths: PathSet) -> float:
     """Maximum-likelihood path-level over-dispersion phi of ``model`` on ``paths``.
 
@@ -533,6 +563,7 @@ def fit_decomposed(train: PathSet, val: PathSet, feature_names: Sequence[str], c
         t_curves = _Tables(spec0, 1)
         base, _ = _train(t_curves, _Data(train, spec0), _Data(val, spec0), ones, cfg)
         known = _blocks(spec0, t_curves.theta.detach().numpy()[0])
+        cur_paths = _path_nll(t_curves, _Data(val, spec0))
         lap("curves")
         say(f"curves: validation NLL {base[0]:.4f}")
         ranking, selection = [], []
@@ -549,7 +580,7 @@ def fit_decomposed(train: PathSet, val: PathSet, feature_names: Sequence[str], c
             lap("ranking")
             say("pair ranking: " + ", ".join(f"{r['pair']} {r['gain']:+.4f}" for r in ranking[:6]))
             # 3. selection, warm-started from the model so far and the pair's ranking fit
-            chosen, cur = [], float(base[0])
+            chosen = []
             for i, r in zip(order, ranking):  # ranking[j] is candidate order[j]
                 if len(chosen) >= cfg.max_pairs or r["gain"] < cfg.min_gain:
                     break
@@ -557,12 +588,15 @@ def fit_decomposed(train: PathSet, val: PathSet, feature_names: Sequence[str], c
                 trial = [*chosen, q]
                 spec_t = _spec(names, train, trial, cfg)
                 tab = _Tables(spec_t, 1, init=_init(spec_t, known))
-                v, _ = _train(tab, _Data(train, spec_t), _Data(val, spec_t), ones, cfg)
-                keep = cur - v[0] >= cfg.min_gain
-                selection.append({"pair": r["pair"], "gain": float(cur - v[0]), "kept": bool(keep)})
-                say(f"pair {r['pair']}: gain {cur - v[0]:+.4f} -> {'kept' if keep else 'dropped'}")
+                vad_t = _Data(val, spec_t)
+                _train(tab, _Data(train, spec_t), vad_t, ones, cfg)
+                t_paths = _path_nll(tab, vad_t)
+                gain, z = path_gain(cur_paths, t_paths, val.trials)
+                keep = gain >= cfg.min_gain and z >= cfg.min_z
+                selection.append({"pair": r["pair"], "gain": gain, "z": z, "kept": bool(keep)})
+                say(f"pair {r['pair']}: gain {gain:+.4f} (z {z:.1f}) -> {'kept' if keep else 'dropped'}")
                 if keep:
-                    chosen, cur = trial, float(v[0])
+                    chosen, cur_paths = trial, t_paths
                     known = _blocks(spec_t, tab.theta.detach().numpy()[0])
             lap("selection")
         spec = _spec(names, train, chosen, cfg)

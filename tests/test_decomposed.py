@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 import risk
 from risk.decomposed import DecomposedRisk, check_pairs, interp_weights, purify
-from risk.decomposed_fit import DecomposedFitConfig, PathSet, fit_decomposed
+from risk.decomposed_fit import DecomposedFitConfig, PathSet, fit_decomposed, path_gain
 from risk.learned import LearnedRisk, load_model
 
 NAMES = (*risk.FEATURE_NAMES, "stop")
@@ -229,6 +229,37 @@ def test_fit_finds_the_planted_pair_and_its_risk():
     again = fit_decomposed(train, val, NAMES, DecomposedFitConfig(members=4, max_pairs=2, max_steps=800))
     for a, b in zip(fit.model.curves, again.model.curves):
         np.testing.assert_array_equal(a, b)
+
+
+def test_path_gain_is_the_per_trial_gain_over_its_path_standard_error():
+    before = np.array([10.0, 12.0, 9.0, 11.0])
+    after = np.array([9.0, 10.0, 9.5, 9.0])
+    gain, z = path_gain(before, after, trials=20)
+    d = before - after
+    assert gain == pytest.approx(d.sum() / 20)
+    assert z == pytest.approx(d.mean() / (d.std(ddof=1) / np.sqrt(len(d))))
+    assert path_gain(before, before, 20) == (0.0, 0.0)
+    assert path_gain(before, before - 1, 20)[1] == np.inf  # the same gain on every path
+    assert path_gain(before, before + 1, 20)[1] == -np.inf
+
+
+def test_min_z_keeps_only_pairs_whose_gain_stands_out_of_the_path_noise():
+    train, _ = planted(300, 6, 0)
+    val, _ = planted(100, 6, 1)
+    cfg = DecomposedFitConfig(members=1, max_pairs=3, max_steps=600, min_z=1.645)
+    fit = fit_decomposed(train, val, NAMES, cfg)
+    assert fit.model.pair_names[0] == "distance:stop"
+    for s in fit.selection:
+        assert s["kept"] == (s["gain"] >= cfg.min_gain and s["z"] >= cfg.min_z)
+    assert fit.selection[0]["z"] > 3  # the planted pair is far out of the noise
+    none = fit_decomposed(train, val, NAMES, DecomposedFitConfig(members=1, max_pairs=3, max_steps=600, min_z=1e6))
+    assert none.model.pair_names == () and not any(s["kept"] for s in none.selection)
+
+
+@pytest.mark.parametrize("value", [-1.0, float("inf"), float("nan"), "2"])
+def test_bad_min_z_is_refused_naming_the_key(value):
+    with pytest.raises(ValueError, match="model.min_z"):
+        DecomposedFitConfig(min_z=value).validate()
 
 
 # -- planners with pair elements ---------------------------------------------------------------

@@ -209,6 +209,8 @@ def test_fit_end_to_end_small(tmp_path, interaction, stop):
 @pytest.mark.parametrize("model, match", [
     ({"interaction": "tree"}, "model.interaction must be one of"),
     ({"interaction": "pairs", "members": 0}, "model.members"),
+    ({"interaction": "pairs", "min_z": -1.0}, "model.min_z"),
+    ({"interaction": "pairs", "min_z": float("inf")}, "model.min_z"),
     ({"interaction": "pairs", "stop": True, "pairs": ["distance:wind"]}, "model.pairs: .*unknown element 'wind'"),
     ({"interaction": "pairs", "pairs": ["turn:turn"]}, "repeats the element 'turn'"),
     ({"interaction": "mlp", "pairs": ["distance:turn"]}, "model.pairs is set but"),

@@ -107,6 +107,9 @@ class ModelConfig:
     """``pairs``: most pair elements the selection keeps."""
     min_gain: float = 0.002
     """``pairs``: validation NLL gain [nats per trial] a pair must bring to be kept."""
+    min_z: float = 1.645
+    """``pairs``: and the z-score that gain must reach over validation paths, 1.645 a one-sided
+    5% test (risk.decomposed_fit.path_gain); 0 keeps any gain of ``min_gain``."""
     pair_knots: int = 16
     """``pairs``: knots per pair axis (the distinct lattice values when there are as few)."""
     smooth: float = 0.001
@@ -131,7 +134,7 @@ class ModelConfig:
         from risk.decomposed_fit import DecomposedFitConfig
 
         return DecomposedFitConfig(members=self.members, pairs=self.pairs, max_pairs=self.max_pairs,
-                                   min_gain=self.min_gain, pair_knots=self.pair_knots, smooth=self.smooth,
+                                   min_gain=self.min_gain, min_z=self.min_z, pair_knots=self.pair_knots, smooth=self.smooth,
                                    seed=seed)
 
     def validate(self) -> None:
@@ -141,6 +144,8 @@ class ModelConfig:
         if self.members < 1:
             raise C.ConfigError(f"model.members (ensemble size) must be >= 1, got {self.members}")
         C.check_at_most(self.members, 256, "model.members")
+        if not (self.min_z >= 0 and self.min_z < float("inf")):
+            raise C.ConfigError(f"model.min_z must be a finite number >= 0, got {C.short_repr(self.min_z)}")
         if self.max_pairs < 0 or self.pair_knots < 2 or self.min_gain < 0 or self.smooth < 0:
             raise C.ConfigError("model.max_pairs must be >= 0, model.pair_knots >= 2, model.min_gain and "
                                 f"model.smooth >= 0; got {self.max_pairs}, {self.pair_knots}, {self.min_gain}, "
