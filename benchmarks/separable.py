@@ -1,0 +1,129 @@
+"""Can any flown path be told apart from a baseline planner's? The best route on record per task.
+
+Issue 29 asks the refined planner to be *strictly* above the additive planner, with disjoint
+95% CIs, on every task where a planner succeeds more than 0.2 of the time. Whether that is
+reachable depends on the scene: if no route is much safer than the additive planner's, no
+planner can show it. This reads finished results (no trial is flown):
+
+* ``refine.py``'s ``rounds.json``: every path it flew (planned paths, one-move detours, the
+  rival planners' paths), each with its trials and observed failure rate;
+* ``evaluate.py``'s ``results.json``: every planner's path on the evaluation seeds.
+
+Per task it prints the baseline's success and Wilson CI (``--baseline``, default additive,
+from ``results.json``), the least success a path flown ``--trials`` times (default: the
+baseline's own) would need for its CI to lie wholly above the baseline's, and the best
+flown path of either file (most successes over trials, ties to more trials) with its CI.
+
+    python benchmarks/separable.py runs/refine/rounds.json runs/evaluate/results.json
+        [--baseline additive] [--trials 200]
+
+One JSON line per task.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from training.metrics import wilson_interval
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("rounds", help="rounds.json of training/refine.py")
+    ap.add_argument("results", help="results.json of training/evaluate.py")
+    ap.add_argument("--baseline", default="additive", help="method of results.json to separate from")
+    ap.add_argument("--trials", type=int, default=None, help="trials of the hypothetical path (default: the baseline's)")
+    a = ap.parse_args(argv)
+    if a.trials is not None and not 1 <= a.trials <= 1_000_000:
+        ap.error(f"--trials must be in 1..1000000, got {a.trials}")
+    return a
+
+
+def _read(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise ValueError(f"{path}: not a readable JSON file ({type(e).__name__}: {e})") from None
+
+
+def flown_paths(rounds: list, results: dict) -> dict[str, list[dict]]:
+    """Per task, every distinct flown path: ``{"source", "trials", "successes"}``.
+
+    A refine path reused in a later round appears once (its row with the most trials);
+    evaluation flights are kept apart from refine's (other seeds, another sample)."""
+    out: dict[str, dict] = {}
+    for r in rounds:
+        key = ("refine", r["path_hash"])
+        n = int(r["trials"])
+        s = int(round((1.0 - float(r["observed"])) * n))
+        best = out.setdefault(r["task"], {}).get(key)
+        if best is None or n > best["trials"]:
+            out[r["task"]][key] = {"source": f"refine:{r['kind']}:{r['path_hash']}", "trials": n, "successes": s}
+    for task, methods in results["tasks"].items():
+        for m, row in methods.items():
+            if "path" not in row or row.get("predicted_risk") is None:
+                continue  # closed-loop agents fly no fixed path
+            out.setdefault(task, {})[("evaluate", m)] = {"source": f"evaluate:{m}", "trials": int(row["trials"]),
+                                                        "successes": int(row["successes"])}
+    return {t: list(v.values()) for t, v in out.items()}
+
+
+def success_ci(successes, trials) -> tuple[np.ndarray, np.ndarray]:
+    """Wilson 95% CI of a success rate (arrays or scalars)."""
+    s, n = np.asarray(successes), np.asarray(trials)
+    lo_fail, hi_fail = wilson_interval(n - s, n)
+    return 1.0 - np.asarray(hi_fail), 1.0 - np.asarray(lo_fail)
+
+
+def needed_success(baseline_successes: int, baseline_trials: int, trials: int) -> float | None:
+    """Least success rate of ``trials`` flights whose Wilson 95% CI lies wholly above the
+    baseline's; None when even every flight succeeding is not enough."""
+    _, top = success_ci(baseline_successes, baseline_trials)
+    k = np.arange(trials + 1)
+    low, _ = success_ci(k, np.full(trials + 1, trials))
+    ok = np.flatnonzero(low > top)
+    return None if len(ok) == 0 else float(k[ok[0]] / trials)
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    a = parse(argv)
+    rounds, results = _read(Path(a.rounds)), _read(Path(a.results))
+    try:
+        paths = flown_paths(rounds, results)
+        out = []
+        for task, methods in results["tasks"].items():
+            if a.baseline not in methods:
+                raise ValueError(f"{a.results}: task {task!r} has no method {a.baseline!r} "
+                                 f"(it has {sorted(methods)})")
+            b = methods[a.baseline]
+            n_b, s_b = int(b["trials"]), int(b["successes"])
+            n = a.trials or n_b
+            flown = paths.get(task, [])
+            best = max(flown, key=lambda p: (p["successes"] / p["trials"], p["trials"]))
+            need = needed_success(s_b, n_b, n)
+            row = {"task": task, "baseline": a.baseline, "baseline_success": s_b / n_b,
+                   "baseline_ci": [float(x) for x in success_ci(s_b, n_b)],
+                   "trials": n, "needed_success": need, "paths_on_record": len(flown),
+                   "best": best["source"], "best_success": best["successes"] / best["trials"],
+                   "best_trials": best["trials"],
+                   "best_ci": [float(x) for x in success_ci(best["successes"], best["trials"])],
+                   "any_reaches_needed": need is not None and any(p["successes"] / p["trials"] >= need for p in flown)}
+            print(json.dumps(row))
+            out.append(row)
+    except (KeyError, TypeError, AttributeError) as e:
+        raise ValueError(f"{a.rounds} / {a.results}: not refine.py's rounds.json and evaluate.py's results.json "
+                         f"(missing {e})") from None
+    return out
+
+
+if __name__ == "__main__":
+    try:
+        main()
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)

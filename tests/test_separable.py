@@ -1,0 +1,74 @@
+"""benchmarks/separable.py: the best flown route per task against a baseline planner's CI."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import separable  # noqa: E402
+
+from training.metrics import wilson_interval  # noqa: E402
+
+
+def _files(tmp_path, rounds, tasks):
+    r, e = tmp_path / "rounds.json", tmp_path / "results.json"
+    r.write_text(json.dumps(rounds))
+    e.write_text(json.dumps({"tasks": tasks, "config": {}}))
+    return str(r), str(e)
+
+
+def _row(task, kind, h, observed, trials):
+    return {"task": task, "kind": kind, "path_hash": h, "observed": observed, "trials": trials}
+
+
+def _method(successes, trials=200, path=True):
+    d = {"trials": trials, "successes": successes, "predicted_risk": 0.1 if path else None}
+    if path:
+        d["path"] = [[0, 0, 0]]
+    return d
+
+
+@pytest.mark.parametrize("s_b, n_b, n", [(160, 200, 200), (107, 200, 200), (30, 60, 500), (199, 200, 200)])
+def test_needed_success_is_the_first_count_whose_ci_clears_the_baseline(s_b, n_b, n):
+    need = separable.needed_success(s_b, n_b, n)
+    top = 1 - wilson_interval(n_b - s_b, n_b)[0]
+    lows = [1 - wilson_interval(n - k, n)[1] for k in range(n + 1)]
+    ok = [k for k in range(n + 1) if lows[k] > top]
+    assert need == (ok[0] / n if ok else None)
+    if need is not None:  # one success fewer does not clear it
+        k = int(round(need * n))
+        assert 1 - wilson_interval(n - (k - 1), n)[1] <= top
+
+
+def test_best_path_reused_paths_once_and_closed_loop_rows_skipped(tmp_path, capsys):
+    rounds = [_row("green", "planned", "a", 0.20, 200), _row("green", "planned", "a", 0.20, 200),
+              _row("green", "detour", "b", 0.05, 60), _row("red", "planned", "c", 0.5, 200)]
+    tasks = {"green": {"additive": _method(160), "shortest": _method(60), "rl": _method(190, path=False)},
+             "red": {"additive": _method(100)}}
+    green, red = separable.main(list(_files(tmp_path, rounds, tasks)))
+    assert green["paths_on_record"] == 4  # a, b, and the two evaluated planner paths; not the rl row
+    assert green["best"] == "refine:detour:b" and green["best_success"] == pytest.approx(0.95)
+    assert green["any_reaches_needed"] is (0.95 >= green["needed_success"])
+    assert red["best_success"] == pytest.approx(0.5) and red["any_reaches_needed"] is False
+    assert len(capsys.readouterr().out.strip().splitlines()) == 2
+    lo, hi = green["baseline_ci"]
+    assert lo < 0.8 < hi
+
+
+def test_bad_input_names_the_problem(tmp_path):
+    r, e = _files(tmp_path, [], {"green": {"shortest": _method(60)}})
+    with pytest.raises(ValueError, match="no method 'additive'"):
+        separable.main([r, e])
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(ValueError, match="not a readable JSON"):
+        separable.main([str(bad), e])
+    r2, e2 = _files(tmp_path, [{"task": "green"}], {"green": {"additive": _method(60)}})
+    with pytest.raises(ValueError, match="missing"):
+        separable.main([r2, e2])
