@@ -14,8 +14,12 @@ from ``results.json``), the least success a path flown ``--trials`` times (defau
 baseline's own) would need for its CI to lie wholly above the baseline's, and the best
 flown path of either file (most successes over trials, ties to more trials) with its CI.
 
-    python benchmarks/separable.py runs/refine/rounds.json runs/evaluate/results.json
-        [--baseline additive] [--trials 200]
+    python benchmarks/separable.py runs/refine/rounds.json [more rounds.json ...]
+        --results runs/evaluate/results.json [--baseline additive] [--trials 200]
+
+Several ``rounds.json`` (refine runs on other models of the same scene) pool their routes: a
+route is a route whatever model chose it. A path flown by more than one of them (same cells)
+counts once, with its most-trials row.
 
 One JSON line per task.
 """
@@ -34,8 +38,8 @@ from training.metrics import wilson_interval
 
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("rounds", help="rounds.json of training/refine.py")
-    ap.add_argument("results", help="results.json of training/evaluate.py")
+    ap.add_argument("rounds", nargs="+", help="rounds.json of training/refine.py (one or more)")
+    ap.add_argument("--results", required=True, help="results.json of training/evaluate.py")
     ap.add_argument("--baseline", default="additive", help="method of results.json to separate from")
     ap.add_argument("--trials", type=int, default=None, help="trials of the hypothetical path (default: the baseline's)")
     a = ap.parse_args(argv)
@@ -92,7 +96,8 @@ def needed_success(baseline_successes: int, baseline_trials: int, trials: int) -
 
 def main(argv: list[str] | None = None) -> list[dict]:
     a = parse(argv)
-    rounds, results = _read(Path(a.rounds)), _read(Path(a.results))
+    rounds = [row for f in a.rounds for row in _read(Path(f))]
+    results = _read(Path(a.results))
     try:
         paths = flown_paths(rounds, results)
         out = []
@@ -116,7 +121,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             print(json.dumps(row))
             out.append(row)
     except (KeyError, TypeError, AttributeError) as e:
-        raise ValueError(f"{a.rounds} / {a.results}: not refine.py's rounds.json and evaluate.py's results.json "
+        raise ValueError(f"{' '.join(a.rounds)} / {a.results}: not refine.py's rounds.json and evaluate.py's results.json "
                          f"(missing {e})") from None
     return out
 

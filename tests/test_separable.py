@@ -23,6 +23,10 @@ def _files(tmp_path, rounds, tasks):
     return str(r), str(e)
 
 
+def _argv(rounds, results):
+    return [rounds, "--results", results]
+
+
 def _row(task, kind, h, observed, trials):
     return {"task": task, "kind": kind, "path_hash": h, "observed": observed, "trials": trials}
 
@@ -51,7 +55,7 @@ def test_best_path_reused_paths_once_and_closed_loop_rows_skipped(tmp_path, caps
               _row("green", "detour", "b", 0.05, 60), _row("red", "planned", "c", 0.5, 200)]
     tasks = {"green": {"additive": _method(160), "shortest": _method(60), "rl": _method(190, path=False)},
              "red": {"additive": _method(100)}}
-    green, red = separable.main(list(_files(tmp_path, rounds, tasks)))
+    green, red = separable.main(_argv(*_files(tmp_path, rounds, tasks)))
     assert green["paths_on_record"] == 4  # a, b, and the two evaluated planner paths; not the rl row
     assert green["best"] == "refine:detour:b" and green["best_success"] == pytest.approx(0.95)
     assert green["any_reaches_needed"] is (0.95 >= green["needed_success"])
@@ -64,11 +68,20 @@ def test_best_path_reused_paths_once_and_closed_loop_rows_skipped(tmp_path, caps
 def test_bad_input_names_the_problem(tmp_path):
     r, e = _files(tmp_path, [], {"green": {"shortest": _method(60)}})
     with pytest.raises(ValueError, match="no method 'additive'"):
-        separable.main([r, e])
+        separable.main(_argv(r, e))
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
     with pytest.raises(ValueError, match="not a readable JSON"):
-        separable.main([str(bad), e])
+        separable.main(_argv(str(bad), e))
     r2, e2 = _files(tmp_path, [{"task": "green"}], {"green": {"additive": _method(60)}})
     with pytest.raises(ValueError, match="missing"):
-        separable.main([r2, e2])
+        separable.main(_argv(r2, e2))
+
+
+def test_several_refine_runs_pool_their_routes_once(tmp_path):
+    a, e = _files(tmp_path, [_row("green", "planned", "a", 0.20, 200)], {"green": {"additive": _method(160)}})
+    b = tmp_path / "rounds_b.json"
+    b.write_text(json.dumps([_row("green", "rival:additive", "a", 0.10, 60), _row("green", "planned", "z", 0.02, 200)]))
+    (row,) = separable.main([a, str(b), "--results", e])
+    assert row["paths_on_record"] == 3  # a (once, its 200-trial row), z, the evaluated additive path
+    assert row["best"] == "refine:planned:z" and row["any_reaches_needed"] is True
