@@ -155,8 +155,6 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    try:
-        main()
-    except (ValueError, RuntimeError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
+    from training.log import run_cli
+
+    run_cli(main, (ValueError, RuntimeError))

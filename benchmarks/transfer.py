@@ -51,7 +51,6 @@ import argparse
 import dataclasses
 import json
 import os
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -406,8 +405,6 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    try:
-        main()
-    except (ValueError, RuntimeError) as e:  # ConfigError, bad arguments, a dead worker
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
+    from training.log import run_cli
+
+    run_cli(main, (ValueError, RuntimeError))  # ConfigError, bad arguments, a dead worker

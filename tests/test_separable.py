@@ -85,3 +85,14 @@ def test_several_refine_runs_pool_their_routes_once(tmp_path):
     (row,) = separable.main([a, str(b), "--results", e])
     assert row["paths_on_record"] == 3  # a (once, its 200-trial row), z, the evaluated additive path
     assert row["best"] == "refine:planned:z" and row["any_reaches_needed"] is True
+
+
+def test_the_script_names_bad_input_without_a_traceback(tmp_path):
+    import subprocess
+
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "separable.py"
+    r = subprocess.run([sys.executable, str(script), str(bad), "--results", str(bad)], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "error:" in r.stderr and "not a readable JSON" in r.stderr and "Traceback" not in r.stderr

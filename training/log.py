@@ -11,8 +11,9 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from collections.abc import Callable
 
-__all__ = ["LOGGER", "add_quiet", "setup", "quiet_requested"]
+__all__ = ["LOGGER", "add_quiet", "setup", "quiet_requested", "run_cli"]
 
 LOGGER = logging.getLogger("risk_aware")
 
@@ -38,3 +39,13 @@ def setup(quiet: bool) -> None:
     LOGGER.handlers[:] = [handler]
     LOGGER.setLevel(logging.WARNING if quiet else logging.INFO)
     LOGGER.propagate = False
+
+
+def run_cli(main: Callable[[], object], errors: tuple[type[BaseException], ...] = (ValueError,)) -> None:
+    """Run a script's ``main()``; one of ``errors`` (bad input, named by the script) is printed
+    as ``error: ...`` on stderr and exits with status 2, without a traceback."""
+    try:
+        main()
+    except errors as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
