@@ -108,6 +108,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
             n_b, s_b = int(b["trials"]), int(b["successes"])
             n = a.trials or n_b
             flown = paths.get(task, [])
+            if not flown:
+                raise ValueError(f"task {task!r}: no flown path on record (no refine row, no planned path in {a.results})")
             best = max(flown, key=lambda p: (p["successes"] / p["trials"], p["trials"]))
             need = needed_success(s_b, n_b, n)
             row = {"task": task, "baseline": a.baseline, "baseline_success": s_b / n_b,

@@ -96,3 +96,9 @@ def test_the_script_names_bad_input_without_a_traceback(tmp_path):
     r = subprocess.run([sys.executable, str(script), str(bad), "--results", str(bad)], capture_output=True, text=True)
     assert r.returncode == 2
     assert "error:" in r.stderr and "not a readable JSON" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_task_with_no_flown_path_is_named(tmp_path):
+    r, e = _files(tmp_path, [], {"green": {"additive": _method(160, path=False)}})
+    with pytest.raises(ValueError, match="task 'green': no flown path on record"):
+        separable.main(_argv(r, e))
