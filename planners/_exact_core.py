@@ -25,11 +25,11 @@ from numba import njit, objmode, types
 from numba.typed import Dict, List
 
 from risk.grid import _segment_free, _triangle_free
-from risk.tether import tether_step
+from risk.tether import _find_contact, tether_step
 
 from ._core import CHECK_EVERY, _heap_pop, _sift_up, clock
 
-__all__ = ["exact_tether_dijkstra", "cost_to_go_bound", "ACTIVE"]
+__all__ = ["exact_tether_dijkstra", "cost_to_go_bound", "least_contacts", "ACTIVE"]
 
 _TRIE_KEY = types.UniTuple(types.int64, 4)  # (parent node, contact coordinate codes)
 
@@ -62,6 +62,67 @@ def _trie_node(trie, node_sid, contacts) -> int:
             node = len(node_sid)
             node_sid.append(-1)
     return node
+
+
+@njit(cache=True, inline="always")
+def _hslot(key, mask):
+    """Bucket of ``key`` (>= 0) in an open-addressing table of ``mask + 1`` (a power of two)
+    buckets: a 64-bit mix (splitmix64's finaliser), so that keys built from cell indices
+    spread over the table."""
+    k = np.uint64(key)
+    k = (k ^ (k >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    k = (k ^ (k >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    k = k ^ (k >> np.uint64(31))
+    return np.int64(k & np.uint64(mask))
+
+
+@njit(cache=True)
+def _map_new(cap):
+    """An empty int64 -> int64 map of ``cap`` (a power of two) buckets: (keys, values);
+    key -1 marks an empty bucket."""
+    return np.full(cap, -1, np.int64), np.empty(cap, np.int64)
+
+
+@njit(cache=True, inline="always")
+def _map_get(keys, vals, key):
+    """The value of ``key`` (>= 0), or -1 when absent (linear probing)."""
+    mask = keys.shape[0] - 1
+    i = _hslot(key, mask)
+    while True:
+        k = keys[i]
+        if k == key:
+            return vals[i]
+        if k == -1:
+            return -1
+        i = (i + 1) & mask
+
+
+@njit(cache=True, inline="always")
+def _map_put(keys, vals, key, val):
+    """Set ``key`` (>= 0) to ``val``; True when the key is new. The caller keeps the table at
+    most half full (:func:`_map_grown`)."""
+    mask = keys.shape[0] - 1
+    i = _hslot(key, mask)
+    while True:
+        k = keys[i]
+        if k == key:
+            vals[i] = val
+            return False
+        if k == -1:
+            keys[i] = key
+            vals[i] = val
+            return True
+        i = (i + 1) & mask
+
+
+@njit(cache=True)
+def _map_grown(keys, vals):
+    """The same map in twice as many buckets."""
+    nk, nv = _map_new(2 * keys.shape[0])
+    for i in range(keys.shape[0]):
+        if keys[i] >= 0:
+            _map_put(nk, nv, keys[i], vals[i])
+    return nk, nv
 
 
 @njit(cache=True)
@@ -153,7 +214,6 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
     B = C + 1
     n = free.shape[0]
     M = jstat.shape[0] // max(1, int(free.sum()))
-    SMAX = 1 << 20
     # per tether id
     tcost = List()
     stay = List()
@@ -181,9 +241,15 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
     zrow = np.zeros(n)
     zj = np.zeros(0)
     node_sid[_trie_node(trie, node_sid, conts0)] = 0
-    trans = Dict.empty(key_type=types.int64, value_type=types.int64)
-    trans_v = Dict.empty(key_type=types.int64, value_type=types.int64)  # (sid, to): pure unwraps
-    keymap = Dict.empty(key_type=types.int64, value_type=types.int64)
+    # contact changes already worked out: (sid, from, to) -> sid, and (sid, to) -> sid for a
+    # pure unwrap (it holds from every previous cell); open-addressing tables, ntrans entries
+    tr_k, tr_v = _map_new(1 << 16)
+    tv_k, tv_v = _map_new(1 << 14)
+    ntr = 0
+    ntv = 0
+    # labels of one (cell, incoming move) slot, a chain through l_next (few sids meet in a slot):
+    # array lookups, no hashing, in the loop that runs once per neighbour of every expansion
+    head = np.full(n * B, -1, np.int64)
     cap = 1 << 16
     l_cost = np.empty(cap)
     l_f = np.empty(cap)
@@ -194,6 +260,7 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
     l_sid = np.empty(cap, np.int64)
     l_pos = np.empty(cap, np.int64)
     l_done = np.zeros(cap, np.bool_)
+    l_next = np.empty(cap, np.int64)
     heap = np.empty(cap, np.int64)
     # start label
     l_cost[0] = 0.0
@@ -205,7 +272,8 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
     l_sid[0] = 0
     l_pos[0] = 0
     heap[0] = 0
-    keymap[(start * B + C) * SMAX] = 0
+    l_next[0] = -1
+    head[start * B + C] = 0
     nlab = 1
     size = 1
     counter = 1
@@ -223,28 +291,31 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
         sid = l_sid[lab]
         pm = l_code[lab]
         cu = l_cost[lab]
+        st = stay[sid]  # the rows of this label's sid, read once per expansion
+        s_tc = tcost[sid]
+        s_lz = tlazy[sid]
+        s_jc = jcost[sid]
         for j in range(C):
             v = u + offsets[j]
             if not free[v]:
                 continue
             # tether id after the move
-            s = stay[sid][v]
+            s = st[v]
             if s == 0:
                 s = 1
                 if ncont[sid] > 0 and _triangle_free(occ3, prev[sid], last[sid], cells[v], step):
                     s = 2
                 elif not _segment_free(occ3, last[sid], cells[v], step):
                     s = 2
-                stay[sid][v] = s
+                st[v] = s
             nsid = sid
             if s == 2:
                 tk = (sid * n + u) * n + v
                 tv = sid * n + v
-                if tv in trans_v:
-                    nsid = trans_v[tv]
-                elif tk in trans:
-                    nsid = trans[tk]
-                else:
+                nsid = _map_get(tv_k, tv_v, tv)
+                if nsid < 0:
+                    nsid = _map_get(tr_k, tr_v, tk)
+                if nsid < 0:
                     newc, nfl, status, swept = tether_step(occ3, anchor, conts[sid], flen[sid], cells[u], cells[v],
                                                            step, max_contacts)
                     if status != 0:
@@ -272,23 +343,35 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
                         conts.append(newc)
                         flen.append(nfl)
                     if swept:
-                        trans[tk] = nsid
+                        _map_put(tr_k, tr_v, tk, nsid)
+                        ntr += 1
+                        if 2 * ntr > tr_k.shape[0]:
+                            tr_k, tr_v = _map_grown(tr_k, tr_v)
                     else:  # a pure unwrap holds for every previous position
-                        trans_v[tv] = nsid
+                        _map_put(tv_k, tv_v, tv, nsid)
+                        ntv += 1
+                        if 2 * ntv > tv_k.shape[0]:
+                            tv_k, tv_v = _map_grown(tv_k, tv_v)
+            if nsid == sid:
+                r_tc, r_lz, r_jc = s_tc, s_lz, s_jc
+            else:
+                r_tc, r_lz, r_jc = tcost[nsid], tlazy[nsid], jcost[nsid]
             q = fidx[v] * M + mclass[pm, j]
-            nd = cu + loc[v] + act[pm, j] + tcost[nsid][v] + jstat[q]
+            nd = cu + loc[v] + act[pm, j] + r_tc[v] + jstat[q]
             if lazy:
-                lz = tlazy[nsid][v]
+                lz = r_lz[v]
                 if lz != lz:  # NaN: first entry into v with these contacts
                     lz = _lazy_tether_cost(v, cellfeat, cells, last[nsid], flen[nsid], ncont[nsid], res,
                                            pk_cols, pk_ka, pk_na, pk_kb, pk_nb, pk_tab)
-                    tlazy[nsid][v] = lz
+                    r_lz[v] = lz
                 nd += lz
-            if jcost[nsid].shape[0]:
-                nd += jcost[nsid][q]
-            key = ((v * B + j) * SMAX) + nsid
-            if key in keymap:
-                t = keymap[key]
+            if r_jc.shape[0]:
+                nd += r_jc[q]
+            slot = v * B + j
+            t = head[slot]
+            while t >= 0 and l_sid[t] != nsid:
+                t = l_next[t]
+            if t >= 0:
                 if l_done[t] or nd >= l_cost[t]:
                     continue
             else:
@@ -305,10 +388,12 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
                     l_sid = _grow(l_sid, cap)
                     l_pos = _grow(l_pos, cap)
                     l_done = _grow(l_done, cap)
+                    l_next = _grow(l_next, cap)
                     heap = _grow(heap, cap)
                 t = nlab
                 nlab += 1
-                keymap[key] = t
+                l_next[t] = head[slot]
+                head[slot] = t
                 l_cell[t] = v
                 l_code[t] = j
                 l_sid[t] = nsid
@@ -360,3 +445,48 @@ def cost_to_go_bound(free, offsets, node, move_min, goal):
                     size += 1
                 _sift_up(heap, pos, dist, tie, pos[u])
     return dist
+
+
+@njit(cache=True)
+def least_contacts(occ, anchor, cells, free, offsets, step):
+    """Per padded cell, 1.0 where every tether state the search can reach there has at least
+    one contact, else 0.0: an A* bound on the contacts, exact by the rules of
+    ``risk.tether.tether_step``.
+
+    A state with no contacts at a cell the anchor cannot see (``_segment_free``) arises only
+    from a step out of another state with no contacts whose wrap finds no obstacle to catch
+    on: unwrapping the last contact needs the triangle (anchor, contact, cell) free, whose
+    last edge is the line anchor -> cell, and a wrap that finds its corner adds a contact.
+    That step runs ``_find_contact(anchor, sweep_from, cell)`` with ``sweep_from`` the
+    previous cell if the anchor sees it, else the anchor. So a hidden cell gets 1 unless that
+    call fails from one of its free neighbours (moves ``offsets``): the same compiled calls
+    on the same float64 coordinates as the search's.
+    """
+    n = cells.shape[0]
+    out = np.zeros(n)
+    sees = np.zeros(n, np.bool_)
+    for w in range(n):
+        if free[w]:
+            sees[w] = _segment_free(occ, anchor, cells[w], step)
+    for w in range(n):
+        if not free[w] or sees[w]:
+            continue
+        ok = True
+        from_anchor = False  # the sweep from the anchor is the same for every hidden neighbour
+        for j in range(offsets.shape[0]):
+            u = w - offsets[j]
+            if not free[u]:
+                continue
+            if not sees[u]:
+                if from_anchor:
+                    continue
+                from_anchor = True
+                found, _ = _find_contact(occ, anchor, anchor, cells[w], step)
+            else:
+                found, _ = _find_contact(occ, anchor, cells[u], cells[w], step)
+            if not found:
+                ok = False
+                break
+        if ok:
+            out[w] = 1.0
+    return out

@@ -24,6 +24,7 @@ met. Any other traverse element offering
 from __future__ import annotations
 
 import time
+import weakref
 from collections.abc import Sequence
 
 import numpy as np
@@ -38,7 +39,7 @@ from risk import (
 
 from risk.decomposed import KnotCurve, PairFunction
 
-from ._exact_core import ACTIVE, cost_to_go_bound, exact_tether_dijkstra
+from ._exact_core import ACTIVE, cost_to_go_bound, exact_tether_dijkstra, least_contacts
 from ._labels import label_search
 from ._problem import Deadline, Problem, check_time_limit
 from .errors import LabelLimitError, NoPathError
@@ -388,20 +389,36 @@ class _TetherSearch:
             jrow = np.ascontiguousarray(sum(self._cost(e, rows) for e in self._per_move).ravel())
         return row, jrow
 
+    def least_contacts(self) -> np.ndarray:
+        """Per padded cell, the fewest contacts (0 or 1) any tether state the search can reach
+        there has (:func:`planners._exact_core.least_contacts`), computed once per tether
+        and move set."""
+        key = self.prob.offsets.tobytes()
+        per = _LEAST_CONTACTS.setdefault(self.tether, {})
+        if key not in per:
+            occ = np.array(self.tether.grid._occ3, dtype=np.bool_, order="C")
+            per[key] = least_contacts(occ, self.anchor, self.cells, self.free, self.prob.offsets,
+                                      float(self.tether.step_size))
+        return per[key]
+
     def traverse_bound(self) -> np.ndarray:
         """Per padded cell, a lower bound of the traverse elements' cost at that cell.
 
-        The taut tether is at least as long as the straight line anchor -> cell and has
-        >= 0 contacts; for an increasing logistic curve the risk is then at least the
-        curve at that bound, for a curve with ``lower_bound(lo)`` (the least r over
-        ``x >= lo``, e.g. a learned one) that value (otherwise no bound, 0). Used only as the
-        A* cost-to-go bound.
+        The taut tether is at least as long as the straight line anchor -> cell, and has at
+        least :meth:`least_contacts` contacts (1 at most cells the anchor cannot see). A
+        one-feature element's risk is then at least: for an increasing logistic curve, the
+        curve at that bound; for a curve with ``lower_bound(lo)`` (the least r over
+        ``x >= lo``, e.g. a learned one), that value (otherwise no bound, 0). A packed pair
+        (:class:`risk.decomposed.PairFunction` over the tether) adds its least value over
+        the tether values the bounds allow, the cell's other features fixed
+        (:func:`_pair_bound`). Used only as the A* cost-to-go bound.
         """
         d = np.linalg.norm(self.cells - self.anchor, axis=1) * self.prob.grid.resolution
+        cmin = self.least_contacts()
         out = np.zeros(len(self.cells))
         for e in self._bounded:  # a joint element adds cost >= 0: no bound from it, 0
             c = e.curve
-            x = d if e.feature == "tether_length" else np.zeros_like(d)
+            x = d if e.feature == "tether_length" else cmin
             if callable(getattr(c, "lower_bound", None)):  # e.g. a learned risk.decomposed.KnotCurve
                 r = np.clip(np.asarray(c.lower_bound(x), dtype=float), 0.0, 1.0 - 1e-12)
             elif isinstance(c, LogisticCurve) and c.width > 0:
@@ -409,4 +426,38 @@ class _TetherSearch:
             else:
                 continue
             out += np.where(self.free, -np.log1p(-r), 0.0)
+        lows = {4: d, 5: cmin}  # the columns known only from below
+        idx = self._idx
+        for p in range(len(self.pk_cols)):
+            a, b = self.pk_cols[p]
+            if b < 0:  # a curve: bounded above
+                continue
+            na, nb = self.pk_na[p], self.pk_nb[p]
+            fn = PairFunction(self.pk_ka[p, :na], self.pk_kb[p, :nb], self.pk_tab[p, :na, :nb], (0, 1))
+            out[idx] += _pair_bound(fn, *(self._candidates(col, knots, lows, idx)
+                                          for col, knots in ((a, fn.knots_a), (b, fn.knots_b))))
         return out * (1.0 - 1e-9)  # a hair below, so rounding never overestimates
+
+    def _candidates(self, col: int, knots: np.ndarray, lows: dict, idx: np.ndarray) -> np.ndarray:
+        """(n_free, K) values of column ``col`` at which a pair's least value over the allowed
+        range lies: the cell's own value for a column the cell fixes; for one known only from
+        below, the bound and every knot above it (the bound repeated in place of the others)."""
+        if col not in lows:
+            return self.cellfeat[idx, col][:, None]
+        lo = lows[col][idx][:, None]
+        return np.concatenate([lo, np.where(knots[None, :] > lo, knots[None, :], lo)], axis=1)
+
+
+_LEAST_CONTACTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+"""TautTether -> {move offsets: least contacts per padded cell} (the grid and anchor of a
+tether are fixed, as its own memo of steps assumes)."""
+
+
+def _pair_bound(fn: PairFunction, va: np.ndarray, vb: np.ndarray) -> np.ndarray:
+    """Least ``-log(1 - r)`` of pair ``fn`` over the grid of candidate values ``va`` (n, A) x
+    ``vb`` (n, B) per cell. The hazard is bilinear on each rectangle of knots, so over a
+    range [lo, inf) of an argument (clamped beyond the knots) its least value lies at the
+    range's end or at a knot inside it: at one of these candidates."""
+    n, ka, kb = va.shape[0], va.shape[1], vb.shape[1]
+    rows = np.column_stack([np.repeat(va, kb, axis=1).ravel(), np.tile(vb, (1, ka)).ravel()])
+    return (-np.log1p(-fn(rows))).reshape(n, ka * kb).min(axis=1)

@@ -155,6 +155,77 @@ def test_compiled_tether_step_is_the_tether_of_the_features():
     assert wraps > 20
 
 
+# -- the A* bound over the tether ---------------------------------------------------------------
+def _search(grid, els, connectivity):
+    from planners._problem import Problem
+    from planners.exact_tether import _fast_tether, _TetherSearch
+
+    prob = Problem(grid, els, connectivity)
+    return prob, _TetherSearch(prob, _fast_tether(prob))
+
+
+def _walk(grid, moves, rng, steps):
+    c = tuple(0 for _ in range(grid.ndim))
+    out = [c]
+    for _ in range(steps):
+        nxt = [tuple(int(v) for v in np.add(c, mv)) for mv in moves if grid.is_viable(np.add(c, mv))]
+        if not nxt:  # walled in
+            break
+        c = nxt[rng.integers(len(nxt))]
+        out.append(c)
+    return out
+
+
+@given(st.integers(0, 2**31 - 1), st.booleans())
+@settings(max_examples=30, deadline=None)
+def test_tether_bound_is_below_every_state_a_walk_reaches(seed, three_d):
+    """What the exact search's A* bound assumes holds on every state of random walks (2D
+    8-connected, 3D 26-connected): the tether has at least ``least_contacts`` contacts at the
+    cell, and the per-cell traverse bound (learned tether curves and pairs over the tether, at
+    their least over the lengths and contacts the bounds allow) is at most the state's own
+    cost of those elements."""
+    from risk.grid import neighbour_moves
+
+    rng = np.random.default_rng(seed)
+    shape, conn = ((7, 7, 3), 26) if three_d else ((9, 9), 8)
+    occ = rng.random(shape) < 0.3
+    occ[(0,) * len(shape)] = False
+    grid = risk.OccupancyGrid(occ)
+    ctx = risk.FeatureContext(grid, anchor=(0.0,) * len(shape))
+    goal = tuple(int(v) for v in np.argwhere(~occ)[-1])
+    els = tether_model(seed=seed % 1000).elements(ctx, goal=goal)
+    prob, search = _search(grid, els, conn)
+    least, bound = search.least_contacts(), search.traverse_bound()
+    bounded = [k for k, e in enumerate(els) if "tether" in e.name and not {"turn", "action_length"} & set(e.name.split(":"))]
+    moves = neighbour_moves(len(shape), conn)
+    for _ in range(4):
+        walk = _walk(grid, moves, rng, 30)
+        idx = [prob.flat(c) for c in walk]
+        contacts = risk.path_features(ctx, walk)[:, 5]
+        assert (contacts >= least[idx]).all()
+        cost = -np.log1p(-risk.risk_table(walk, els)[:, bounded]).sum(axis=1)
+        assert (cost >= bound[idx] - 1e-12).all()
+
+
+def test_least_contacts_is_one_behind_a_wall_and_zero_in_sight(monkeypatch):
+    """A wall between the anchor and the far side: the cells behind it need a contact, those
+    the anchor sees do not, and the traverse bound behind the wall is above the bound that
+    assumes no contact (the hand-set contacts curve rises with contacts)."""
+    occ = np.zeros((7, 7), bool)
+    occ[3, 0:5] = True  # a wall from the anchor's side, open at y = 5, 6
+    grid = risk.OccupancyGrid(occ)
+    ctx = risk.FeatureContext(grid, anchor=(0.0, 0.0))
+    prob, search = _search(grid, risk.paper_elements(ctx), 8)
+    least = search.least_contacts()
+    assert least[prob.flat((6, 0))] == 1.0 and least[prob.flat((5, 1))] == 1.0
+    assert least[prob.flat((2, 2))] == 0.0 and least[prob.flat((0, 6))] == 0.0
+    assert least[prob.flat((3, 0))] == 0.0  # occupied: no state there
+    bound = search.traverse_bound()
+    monkeypatch.setattr(search, "least_contacts", lambda: np.zeros_like(least))
+    assumed_none = search.traverse_bound()
+    assert (bound >= assumed_none).all() and (bound > assumed_none + 1e-6)[least > 0].any()
+
+
 # -- pessimism (kappa) -------------------------------------------------------------------------
 def test_pessimistic_model_is_the_mean_at_kappa_zero_and_grows_with_kappa():
     m = tether_model(seed=2, members=5)

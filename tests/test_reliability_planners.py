@@ -200,11 +200,12 @@ def test_directional_core_stops_at_its_deadline(monkeypatch):
     assert core.directional_dijkstra(*args, math.inf)[3] == full[3] and clock.reads == 0
 
 
-def _tether24():
-    """A 24x24 exact tether-aware search that takes ~10 s without a limit (hundreds of
-    distinct contact sequences), start (0, 0), goal (23, 23)."""
+def _tether32():
+    """A 32x32 exact tether-aware search of the hand-set elements (Python cost rows per
+    contact sequence): 5,785 expansions (more than CHECK_EVERY) and 0.5 s without a limit,
+    start (0, 0), goal (31, 31)."""
     rng = np.random.default_rng(0)
-    occ = rng.random((24, 24)) < 0.2
+    occ = rng.random((32, 32)) < 0.2
     occ[0, 0] = occ[-1, -1] = False
     grid = risk.OccupancyGrid(occ)
     return grid, risk.paper_elements(risk.FeatureContext(grid, anchor=(0, 0)))
@@ -215,11 +216,11 @@ def test_exact_core_stops_at_its_deadline(monkeypatch, where):
     """Both clock reads of the compiled exact search turn into PlanningTimeout: the one every
     CHECK_EVERY expansions (``planners._core.clock``) and the one after each Python
     call-back (``planners._exact_core``)."""
-    grid, els = _tether24()
+    grid, els = _tether32()
     module = core if where == "periodic" else exact_core
     monkeypatch.setattr(module, "time", JumpingClock(after=1 if where == "periodic" else 5))
     with pytest.raises(PlanningTimeout, match=r"ExactTetherPlanner exceeded its time_limit=60 s") as e:
-        ExactTetherPlanner(grid, els, 8, time_limit=60.0).plan((0, 0), (23, 23))
+        ExactTetherPlanner(grid, els, 8, time_limit=60.0).plan((0, 0), (31, 31))
     assert e.value.expansions >= 1
     if where == "periodic":
         assert e.value.expansions == core.CHECK_EVERY
@@ -251,9 +252,9 @@ SLOW = {
     "label search lookback=4, tether": ("RiskAwarePlanner(lookback=4)", lambda tl: RiskAwarePlanner(
         g := _empty(20, 20), _paper(g), 8, lookback=4, time_limit=tl), (0, 0), (19, 19)),
     "exact compiled": ("ExactTetherPlanner", lambda tl: ExactTetherPlanner(
-        *_tether24(), 8, time_limit=tl), (0, 0), (23, 23)),
+        *_tether32(), 8, time_limit=tl), (0, 0), (31, 31)),
     "exact compiled via RiskAwarePlanner": ("RiskAwarePlanner(traverse='exact')", lambda tl: RiskAwarePlanner(
-        *_tether24(), 8, traverse="exact", time_limit=tl), (0, 0), (23, 23)),
+        *_tether32(), 8, traverse="exact", time_limit=tl), (0, 0), (31, 31)),
     "exact label search": ("ExactTetherPlanner", lambda tl: ExactTetherPlanner(
         _empty(60, 60), [_muddy60()], 8, time_limit=tl), (0, 0), (59, 59)),
     "additive": ("AdditivePlanner", lambda tl: AdditivePlanner(
