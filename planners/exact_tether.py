@@ -34,8 +34,8 @@ from risk import (
     LogisticCurve,
     TraverseFeatureElement,
     action_length,
-    turn_angle,
 )
+from risk.elements import move_turns
 
 from risk.decomposed import KnotCurve, PairFunction
 
@@ -267,8 +267,7 @@ class _TetherSearch:
         pairs = np.zeros((c + 1, c, 2))
         for j in range(c):
             pairs[:, j, 0] = action_length(zero, moves[j], res)
-            for p in range(c):
-                pairs[p, j, 1] = turn_angle(zero, moves[p], moves[p] + moves[j])
+        pairs[:c, :, 1] = move_turns(moves)  # row c: no previous move, turn 0
         self.motions, inv = np.unique(pairs.reshape(-1, 2), axis=0, return_inverse=True)
         self.motion_class = np.ascontiguousarray(inv.reshape(c + 1, c).astype(np.int64))
         ctx = self.joint[0].ctx

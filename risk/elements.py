@@ -153,6 +153,25 @@ class LocaleFeatureElement(FeatureElement):
         return float(field[s])
 
 
+_TURNS: dict[bytes, np.ndarray] = {}
+
+
+def move_turns(moves: np.ndarray) -> np.ndarray:
+    """(C, C) turn angle [rad] of move j after move p (:func:`risk.features.turn_angle`),
+    for (C, ndim) float ``moves``; computed once per move set (a planner asks for it on
+    every plan). A read-only array."""
+    m = np.ascontiguousarray(moves, dtype=float)
+    key = m.tobytes() + bytes(str(m.shape), "ascii")
+    out = _TURNS.get(key)
+    if out is None:
+        c = len(m)
+        zero = np.zeros(m.shape[1])
+        out = np.array([[turn_angle(zero, m[p], m[p] + m[j]) for j in range(c)] for p in range(c)]).reshape(c, c)
+        out.setflags(write=False)
+        _TURNS[key] = out
+    return out
+
+
 class ActionFeatureElement(FeatureElement):
     """Action-dependent: action length [m] or turn angle [rad]."""
 
@@ -166,10 +185,7 @@ class ActionFeatureElement(FeatureElement):
         if self.feature == "action_length":
             feat[:] = np.linalg.norm(m, axis=1)[None, :] * self.ctx.grid.resolution
         else:
-            zero = np.zeros(m.shape[1])
-            for p in range(c):
-                for j in range(c):
-                    feat[p, j] = turn_angle(zero, m[p], m[p] + m[j])
+            feat[:c] = move_turns(m)
         return self.from_features(feat)
 
     def _history_features(self, h: np.ndarray) -> float:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .core import check_table, path_risk, state_risk
-from .elements import FeatureElement, check_element, check_history
+from .elements import FeatureElement, JointFeatureElement, check_element, check_history
 from .features import path_features
 
 __all__ = ["risk_table", "RiskReport", "risk_report"]
@@ -17,9 +17,11 @@ __all__ = ["risk_table", "RiskReport", "risk_report"]
 def risk_table(path, elements: Sequence) -> np.ndarray:
     """(n+1, K) table of r_k(s_0..s_i) for every state i of ``path`` and element k.
 
-    Built-in feature elements sharing one :class:`~risk.features.FeatureContext` get
-    their features from a single :func:`~risk.features.path_features` pass; any other
-    element is called on each prefix ``path[:i+1]``.
+    Built-in feature elements (and :class:`~risk.elements.JointFeatureElement`, which
+    reads the whole feature row) sharing one :class:`~risk.features.FeatureContext` get
+    their features from a single :func:`~risk.features.path_features` pass (the features
+    of state i depend on s_0..s_i only, so this is what calling the element on each prefix
+    gives); any other element is called on each prefix ``path[:i+1]``.
 
     Raises
     ------
@@ -33,12 +35,20 @@ def risk_table(path, elements: Sequence) -> np.ndarray:
         check_element(e)
     table = np.empty((len(p), len(elements)))
     feats: dict[int, np.ndarray] = {}
+
+    def features(ctx) -> np.ndarray:
+        if id(ctx) not in feats:
+            feats[id(ctx)] = path_features(ctx, p)
+        return feats[id(ctx)]
+
     for k, e in enumerate(elements):
         if isinstance(e, FeatureElement):
-            key = id(e.ctx)
-            if key not in feats:
-                feats[key] = path_features(e.ctx, p)
-            table[:, k] = e.from_features(feats[key][:, e.column])
+            table[:, k] = e.from_features(features(e.ctx)[:, e.column])
+        elif type(e) is JointFeatureElement:  # exactly: a subclass may change what a state's value is
+            rows = features(e.ctx)
+            if e.goal is not None:  # the stop flag, as the element's own row adds it
+                rows = np.column_stack([rows, np.all(p == np.asarray(e.goal), axis=1).astype(float)])
+            table[:, k] = e.state_risk(rows)
         else:
             for i in range(len(p)):
                 v = e(p[: i + 1])

@@ -57,6 +57,43 @@ def test_table_matches_per_prefix_calls(scene):
     np.testing.assert_allclose(t, ref, rtol=1e-12)
 
 
+def test_joint_element_table_is_its_per_prefix_calls(scene):
+    """A joint element (with and without the stop flag) gets its table from one feature pass:
+    the same values as calling it on each prefix, the stop flag only at the goal."""
+    w = np.array([0.3, -0.2, 0.5, 0.1, 0.05, 0.4])
+
+    def fn(x):
+        z = x[:, :6] @ w + (0.7 * x[:, 6] if x.shape[1] == 7 else 0.0)
+        return 0.5 / (1.0 + np.exp(-z))
+
+    p = np.array(PATH)
+    for goal in (None, PATH[-1], PATH[4]):
+        e = risk.JointFeatureElement(scene, fn, name="j", goal=goal)
+        ref = np.array([e(p[: i + 1]) for i in range(len(p))])
+        np.testing.assert_array_equal(risk_table(PATH, [e])[:, 0], ref)
+        if goal is not None:
+            stop = [i for i, c in enumerate(PATH) if c == goal]
+            base = risk.JointFeatureElement(scene, fn, name="j")
+            diff = np.flatnonzero(risk_table(PATH, [e])[:, 0] != risk_table(PATH, [base])[:, 0])
+            assert diff.tolist() == stop
+
+
+@pytest.mark.parametrize("nd, conn", [(2, 8), (3, 26)])
+def test_move_turns_is_turn_angle_of_every_move_pair(nd, conn):
+    """The cached turn table is turn_angle of each (previous move, move), read-only, and the
+    same array on the next call."""
+    from risk.elements import move_turns
+    from risk.features import turn_angle
+
+    m = neighbour_moves(nd, conn).astype(float)
+    t = move_turns(m)
+    zero = np.zeros(nd)
+    want = [[turn_angle(zero, m[p], m[p] + m[j]) for j in range(len(m))] for p in range(len(m))]
+    np.testing.assert_array_equal(t, want)
+    assert move_turns(m.copy()) is t and not t.flags.writeable
+    assert t[0, 0] == 0.0 and np.isclose(t.max(), np.pi)
+
+
 def test_locale_fast_form(scene):
     for e in paper_elements(scene, names=("distance", "visibility")):
         cr = e.cell_risk()

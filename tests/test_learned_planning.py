@@ -226,6 +226,24 @@ def test_least_contacts_is_one_behind_a_wall_and_zero_in_sight(monkeypatch):
     assert (bound >= assumed_none).all() and (bound > assumed_none + 1e-6)[least > 0].any()
 
 
+@given(st.lists(st.tuples(st.integers(0, 2**50), st.integers(0, 2**40)), max_size=300))
+@settings(max_examples=40, deadline=None)
+def test_open_addressing_map_is_a_dict(items):
+    """The search's int64 -> int64 tables (contact transitions) behave as a dict through
+    overwrites and growth: every key's last value, -1 for a key never put."""
+    from planners._exact_core import _map_get, _map_grown, _map_new, _map_put
+
+    keys, vals = _map_new(4)
+    ref: dict = {}
+    for k, v in items:
+        assert _map_put(keys, vals, k, v) == (k not in ref)
+        ref[k] = v
+        if 2 * len(ref) > keys.shape[0]:
+            keys, vals = _map_grown(keys, vals)
+    assert all(_map_get(keys, vals, k) == v for k, v in ref.items())
+    assert _map_get(keys, vals, 2**51) == -1
+
+
 # -- pessimism (kappa) -------------------------------------------------------------------------
 def test_pessimistic_model_is_the_mean_at_kappa_zero_and_grows_with_kappa():
     m = tether_model(seed=2, members=5)
