@@ -1,8 +1,15 @@
-"""The simulator is pinned: a fixed set of trials gives the stored records to the last bit.
+"""The simulator is pinned: a fixed set of trials gives the stored records.
 
 The records were written by ``tests/fixtures/make_flight_records.py``. A change that moves
 them changes the physics: regenerate the fixture only for an intended physics change, and
 re-measure every number in the README.
+
+Outcome, failed state, reason, physics steps and simulated time must be equal; the final
+position to 1e-8 m. On the machine that wrote the records it is equal to the last bit; on
+another CPU (seen: an AMD EPYC Zen 3 against the earlier machines) pybullet's and numpy's
+arithmetic differ in the last bits, and after a flight of thousands of steps the position
+differs by up to ~1e-11 m with every event the same. A physics change moves it by
+millimetres or more.
 """
 
 import importlib.util
@@ -36,5 +43,7 @@ def test_fixture_has_both_outcomes():
 def test_trial_matches_stored_record(runner, i):
     t = STORED[i]
     rec = runner.fly_path([tuple(c) for c in t["cells"]], seed=t["seed"])
-    want = {k: t[k] for k in ("success", "failed_state", "failure_reason", "physics_steps", "sim_time", "final_position")}
-    assert record_of(rec) == want
+    got = record_of(rec)
+    exact = ("success", "failed_state", "failure_reason", "physics_steps", "sim_time")
+    assert {k: got[k] for k in exact} == {k: t[k] for k in exact}
+    assert got["final_position"] == pytest.approx(t["final_position"], abs=1e-8, rel=0)
