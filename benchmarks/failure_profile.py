@@ -68,6 +68,20 @@ def _ok(f: np.ndarray, want: Want) -> bool:
     return True
 
 
+def _cells_ok(ctx, path: list[tuple], want: Want) -> bool:
+    """The part of :func:`_ok` that reads per-cell fields (distance, visibility: the values
+    ``risk.path_features`` copies from ``ctx``), checked before the path's features are
+    computed: a placement it rejects :func:`_ok` rejects too."""
+    cells = tuple(np.asarray(path).T)
+    for first, bounds in ((0, want.all), (1, want.flown)):
+        for name, lo, hi in bounds:
+            if name in ("distance", "visibility"):
+                col = (ctx.distance if name == "distance" else ctx.visibility)[cells][first:]
+                if col.min() < lo - 1e-9 or col.max() > hi + 1e-9:
+                    return False
+    return True
+
+
 def place(scene: Scene, patterns: list[list[tuple[int, int, int]]], want: Want | list[Want]) -> list[list[tuple]]:
     """One start cell for all ``patterns`` (move lists) such that every path is free and
     meets its :class:`Want`; among the matches the one whose tether lengths are nearest
@@ -78,6 +92,8 @@ def place(scene: Scene, patterns: list[list[tuple[int, int, int]]], want: Want |
     for start in map(tuple, np.argwhere(grid.viable)):
         paths = [pattern_path(start, m) for m in patterns]
         if not all(grid.is_feasible(p) for p in paths):
+            continue
+        if not all(_cells_ok(ctx, p, w) for p, w in zip(paths, wants)):
             continue
         score, ok = 0.0, True
         for p, w in zip(paths, wants):
@@ -93,8 +109,19 @@ def place(scene: Scene, patterns: list[list[tuple[int, int, int]]], want: Want |
     return best
 
 
+_FAMILIES: dict[str, dict] = {}
+
+
 def families(scene: Scene) -> dict[str, list[tuple[str, list]]]:
-    """The profile's path families, placed on ``scene``'s grid."""
+    """The profile's path families, placed on ``scene``'s grid (placed once per scene
+    config in a process: the placement search takes seconds and depends on nothing else)."""
+    key = repr(scene.cfg)
+    if key not in _FAMILIES:
+        _FAMILIES[key] = _families(scene)
+    return {k: [(lab, list(p)) for lab, p in v] for k, v in _FAMILIES[key].items()}
+
+
+def _families(scene: Scene) -> dict[str, list[tuple[str, list]]]:
     X, Y, XY, XYZ = (1, 0, 0), (0, 1, 0), (1, 1, 0), (1, 1, -1)
     fam: dict[str, list[tuple[str, list]]] = {}
 
