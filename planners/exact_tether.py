@@ -429,7 +429,7 @@ class _TetherSearch:
         idx = self._idx
         for p in range(len(self.pk_cols)):
             a, b = self.pk_cols[p]
-            if b < 0:  # a curve: bounded above
+            if b < 0:  # a packed curve: bounded with the one-feature elements above
                 continue
             na, nb = self.pk_na[p], self.pk_nb[p]
             fn = PairFunction(self.pk_ka[p, :na], self.pk_kb[p, :nb], self.pk_tab[p, :na, :nb], (0, 1))
