@@ -198,6 +198,11 @@ def test_evaluate_plans_on_the_refined_model_and_names_a_missing_one(fit_run, tm
     rows = json.loads((r / "rounds.json").read_text())
     planned = next(x for x in rows if x["task"] == "green" and x["kind"] == "planned")
     assert res["predicted_risk"] == pytest.approx(planned["predicted"])  # the same model, the same path
+    h = res["state_hazard"]  # per state: the trials reaching it and failing there, from the flights
+    assert len(h["at_risk"]) == len(res["path"]) == len(res["state_risk"]) and h["at_risk"][0] == res["trials"]
+    assert sum(h["failures"]) == res["trials"] - res["successes"]
+    assert sorted(res["failed_states"]) == [i for i, k in enumerate(h["failures"]) for _ in range(k)]
+    assert (d / "state_hazards.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # the model-free planners' paths are predicted by predict_with's model (refit here, so it differs)
     monkeypatch.setattr(refine, "ci_gap", lambda pred, ci: 1.0)
     r2 = refine.main(_cfg(fit_run, rounds=1, rivals=[]), out=tmp_path / "r2", progress=False)

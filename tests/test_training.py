@@ -42,6 +42,40 @@ def test_ci_gap_signs():
         ci_gap(0.5, (0.6, 0.4))
 
 
+def test_state_hazards_count_the_trials_that_reach_each_state():
+    from training.metrics import state_hazards
+
+    # 10 trials of a 4-state path: 1 fails at the hover (s_0), 3 at s_2, 2 at s_3; 4 succeed
+    h = state_hazards([2, 0, 3, 2, 2, 3], 4, 10)
+    assert h["at_risk"] == [10, 9, 9, 6] and h["failures"] == [1, 0, 3, 2]
+    assert h["rate"] == pytest.approx([0.1, 0.0, 1 / 3, 2 / 6])
+    lo, hi = wilson_interval(3, 9)
+    assert (h["ci_low"][2], h["ci_high"][2]) == pytest.approx((float(lo), float(hi)))
+    # the survival the hazards imply is the path's observed success rate
+    assert np.prod([1 - r for r in h["rate"]]) == pytest.approx(4 / 10)
+    # a state no trial reaches has no rate
+    h = state_hazards([0, 0], 3, 2)
+    assert h["at_risk"] == [2, 0, 0] and h["rate"][1:] == [None, None] and h["ci_low"][2] is None
+    for bad, match in ((([4], 4, 10), "outside 0..3"), (([-1], 4, 10), "outside"), (([0, 1, 2], 4, 2), "3 failures in 2"),
+                       (([], 0, 10), "n_states >= 1"), (([], 4, 0), "trials >= 1")):
+        with pytest.raises(ValueError, match=match):
+            state_hazards(*bad)
+
+
+def test_state_hazard_figure_draws_planned_paths_and_skips_closed_loop_rows(tmp_path):
+    from training import figures
+    from training.metrics import state_hazards
+
+    row = {"state_hazard": state_hazards([0, 0], 3, 2), "state_risk": [0.1, 0.2, 0.3], "predicted_risk": 0.5,
+           "failure_rate": 1.0}  # no trial reaches s_1, s_2: those states have no observed hazard
+    results = {"tasks": {"green": {"shortest": row, "rl": {"predicted_risk": None}}, "red": {"additive": row}}}
+    figures.eval_state_hazards(tmp_path / "h.png", results)
+    assert (tmp_path / "h.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="no planned path"):
+        figures.eval_state_hazards(tmp_path / "x.png", {"tasks": {"green": {"rl": {"predicted_risk": None}}}})
+    assert not (tmp_path / "x.png").exists()
+
+
 def test_ece_and_brier_hand_cases():
     pred = np.array([0.05, 0.05, 0.95, 0.95])
     y = np.array([0, 1, 1, 1])

@@ -20,7 +20,10 @@ episodes, with the same seeds (``task_seeds``: one stream per task name). Report
 method: success rate with a Wilson 95% CI, predicted path risk (Eq. 3 with the learned r_k)
 vs observed failure rate, failure-reason counts, compute cost (planning or inference time;
 training time). Writes ``results.json``, ``results.md`` and figures (``paths.png``: paths
-coloured by state risk; ``failures.png``: where trials failed) to ``runs/<name>/`` or
+coloured by state risk; ``failures.png``: where trials failed; ``state_hazards.png``: per
+planned path, each state's predicted risk against its observed hazard, the trials failing
+there over those reaching it, with a 95% CI, also in ``results.json`` as ``state_hazard``:
+where a path's predicted risk is wrong, at which states) to ``runs/<name>/`` or
 ``--out DIR``; ``--readme`` copies the table into README.md. ``results.json`` is written last
 in the folder: a folder without it is unfinished (an earlier run's is removed before anything
 else is written). The output folder is held (:mod:`training.lock`) for the whole run: a second
@@ -49,7 +52,7 @@ from training import config as C
 from training.collect_trials import MAX_TRIALS, MAX_WORKERS, fly_paths, resolve, trial_seed
 from training.executor import BACKENDS, Executor, ExecutorError, tick
 from training.log import LOGGER, add_quiet, quiet_requested, setup
-from training.metrics import ci_gap, wilson_interval
+from training.metrics import ci_gap, state_hazards, wilson_interval
 
 __all__ = ["EvalConfig", "main", "METHODS", "task_seeds", "planning_model"]
 
@@ -259,12 +262,14 @@ def score_path(cfg: EvalConfig, scene, model, path, seeds, desc: str = "trials",
     table = model.risk(model.rows(scene.feature_context, path))
     predicted = risk.path_risk(table)
     d = _summary(outs)
+    failed = [o["failed_state"] for o in outs if not o["success"]]
     return d | {
         "predicted_risk": predicted,
         "calibration_gap": ci_gap(predicted, d["failure_ci"]),
         "path": path.tolist(),
         "state_risk": risk.state_risk(table).tolist(),
-        "failed_states": [o["failed_state"] for o in outs if not o["success"]],
+        "failed_states": failed,
+        "state_hazard": state_hazards(failed, len(path), len(outs)),
     }
 
 
@@ -399,6 +404,7 @@ def _evaluate(cfg: EvalConfig, out_dir: Path, scene, model, progress: bool, read
 
     figures.eval_paths(out_dir / "paths.png", scene, results)
     figures.eval_failures(out_dir / "failures.png", scene, results)
+    figures.eval_state_hazards(out_dir / "state_hazards.png", results)
     atomic.write_text(out_dir / FINISHED, json.dumps(results, indent=2))  # last in the folder: marks it finished
     if readme:
         update_readme(resolve("README.md"), table, cmd=readme_cmd)

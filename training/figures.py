@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 import risk  # noqa: E402
 from training import atomic  # noqa: E402
 
-__all__ = ["reliability", "curves", "viewpoints", "eval_paths", "eval_failures", "learning_curve", "loss_curves"]
+__all__ = ["reliability", "curves", "viewpoints", "eval_paths", "eval_failures", "eval_state_hazards", "learning_curve", "loss_curves"]
 
 
 def _save(fig, path: Path) -> None:
@@ -209,6 +209,44 @@ def eval_failures(path: Path, scene, results: dict) -> None:
         ax.set_title(f"failure locations, {task} viewpoint")
         if ax.get_legend_handles_labels()[0]:  # no failure at all: no legend
             ax.legend(fontsize=7, loc="upper left")
+    _save(fig, path)
+
+
+def eval_state_hazards(path: Path, results: dict) -> None:
+    """Per planned path (one panel per task and planner): each state's predicted risk
+    ``r_i`` (``state_risk``) against its observed hazard, the trials failing at the state
+    over those reaching it, with Wilson 95% CIs (``state_hazard``). Closed-loop methods (no
+    planned path) are left out."""
+    cells = [(t, m, d) for t, per in results["tasks"].items() for m, d in per.items() if "state_hazard" in d]
+    if not cells:
+        raise ValueError("eval_state_hazards: no planned path with a state_hazard in results")
+    tasks = list(dict.fromkeys(t for t, _, _ in cells))
+    cols = max(sum(t == task for t, _, _ in cells) for task in tasks)
+    fig, axes = plt.subplots(len(tasks), cols, figsize=(2.9 * cols, 2.6 * len(tasks)), squeeze=False, sharey=True)
+    for r, task in enumerate(tasks):
+        row = [(m, d) for t, m, d in cells if t == task]
+        for c in range(cols):
+            ax = axes[r, c]
+            if c >= len(row):
+                ax.set_axis_off()
+                continue
+            m, d = row[c]
+            h = d["state_hazard"]
+            i = np.arange(len(h["rate"]))
+            seen = np.array([v is not None for v in h["rate"]])
+            rate = np.array([v if v is not None else np.nan for v in h["rate"]], float)
+            lo = np.array([v if v is not None else np.nan for v in h["ci_low"]], float)
+            hi = np.array([v if v is not None else np.nan for v in h["ci_high"]], float)
+            ax.errorbar(i[seen], rate[seen], yerr=[rate[seen] - lo[seen], hi[seen] - rate[seen]], fmt="o", ms=3,
+                        capsize=1.5, lw=0.8, color="tab:red", label="observed hazard (95% CI)")
+            ax.plot(i, d["state_risk"], "s-", ms=2.5, lw=1, color="tab:blue", label="predicted r_i")
+            ax.set_title(f"{task} / {m}\npred {d['predicted_risk']:.3f}, obs {d['failure_rate']:.3f}", fontsize=8)
+            ax.set_xlabel("state i", fontsize=8)
+            ax.tick_params(labelsize=7)
+            if c == 0:
+                ax.set_ylabel("risk at state i", fontsize=8)
+    axes[0, 0].legend(fontsize=6, loc="upper left")
+    fig.tight_layout()
     _save(fig, path)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import norm
 
-__all__ = ["wilson_interval", "brier", "ece", "ece_of_counts", "ece_null", "per_path", "ci_gap"]
+__all__ = ["wilson_interval", "brier", "ece", "ece_of_counts", "ece_null", "per_path", "ci_gap", "state_hazards"]
 
 
 def wilson_interval(failures, n, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
@@ -124,3 +124,31 @@ def ci_gap(pred: float, ci: tuple[float, float]) -> float:
     if not lo <= hi:
         raise ValueError(f"ci must be (low, high) with low <= high, got {ci}")
     return float(pred - hi) if pred > hi else float(pred - lo) if pred < lo else 0.0
+
+
+def state_hazards(failed_states, n_states: int, trials: int) -> dict[str, list]:
+    """Observed per-state hazard of one path flown ``trials`` times: at state ``i``, the
+    trials that failed there over the trials that reached it (``at_risk``), with its Wilson
+    95% CI (None where no trial reached the state). ``failed_states`` holds the index of
+    the failing state of each failed trial (0 = the hover at s_0). This is what a
+    per-state predicted risk ``r_i`` (``risk.state_risk``) is to be compared with: where a
+    path's predicted risk is wrong, it says at which states.
+
+    Raises ValueError for an index outside ``0..n_states-1`` or more failures than trials."""
+    if type(n_states) is not int or n_states < 1 or type(trials) is not int or trials < 1:
+        raise ValueError(f"state_hazards needs n_states >= 1 and trials >= 1, got {n_states!r}, {trials!r}")
+    f = np.asarray(list(failed_states), dtype=np.int64).reshape(-1)
+    if f.size > trials:
+        raise ValueError(f"state_hazards: {f.size} failures in {trials} trials")
+    if f.size and (f.min() < 0 or f.max() >= n_states):
+        raise ValueError(f"state_hazards: a failing state index outside 0..{n_states - 1}: {f.min()}..{f.max()}")
+    failures = np.bincount(f, minlength=n_states)
+    at_risk = trials - np.concatenate([[0], np.cumsum(failures)[:-1]])
+    rate, lo, hi = [], [], []
+    for k, n in zip(failures.tolist(), at_risk.tolist()):
+        if n == 0:
+            rate.append(None), lo.append(None), hi.append(None)
+            continue
+        a, b = wilson_interval(k, n)
+        rate.append(k / n), lo.append(float(a)), hi.append(float(b))
+    return {"at_risk": at_risk.tolist(), "failures": failures.tolist(), "rate": rate, "ci_low": lo, "ci_high": hi}
