@@ -31,7 +31,8 @@ from tqdm import tqdm
 import envs
 import risk
 from training.collect_trials import resolve
-from training.evaluate import METHODS, RL_METHODS, plan_task
+from training.evaluate import METHODS, MODEL_FREE, RL_METHODS, plan_task
+from training.metrics import state_hazards
 from training.shards import trial_seed
 
 
@@ -75,16 +76,20 @@ def fly(scene, path, seeds, progress: bool = True) -> list[list]:
 
 
 def summary(path, contacts_feature, flights) -> list[dict]:
-    """Per state: the feature, the trials that reached it, the mean contact share of their
-    moves into it (None for s_0 or a state no trial reached), failures and reasons."""
+    """Per state: the feature, the trials that reached it and failed there
+    (:func:`training.metrics.state_hazards`, with the observed hazard and its CI), the mean
+    contact share of their moves into it (None for s_0 or a state no trial reached) and the
+    failure reasons."""
+    failing = [f[-1] for f in flights if f[-1][2] is not None]  # each failed trial's last move
+    h = state_hazards([m[0] for m in failing], len(path), len(flights))
     rows = []
     for i in range(len(path)):
-        at = [m for f in flights for m in f if m[0] == i]
-        shares = [m[1] for m in at if m[1] is not None]
-        reasons = Counter(m[2] for m in at if m[2] is not None)
+        shares = [m[1] for f in flights for m in f if m[0] == i and m[1] is not None]
         rows.append({"state": i, "cell": [int(v) for v in path[i]], "contacts_feature": int(contacts_feature[i]),
-                     "reached": len(at), "touch_share": float(np.mean(shares)) if shares else None,
-                     "failed": sum(reasons.values()), "reasons": dict(reasons)})
+                     "reached": h["at_risk"][i], "failed": h["failures"][i], "hazard": h["rate"][i],
+                     "hazard_ci": [h["ci_low"][i], h["ci_high"][i]],
+                     "touch_share": float(np.mean(shares)) if shares else None,
+                     "reasons": dict(Counter(m[2] for m in failing if m[0] == i))})
     return rows
 
 
@@ -92,7 +97,7 @@ def main(argv: list[str] | None = None, progress: bool = True) -> dict:
     a = parse(argv)
     scene = envs.Scene(envs.load_config(resolve(a.scene)))
     model = None
-    if a.method in ("risk_aware_learned", "risk_aware_pessimistic", "risk_aware_refined"):
+    if a.method not in MODEL_FREE:
         from risk.learned import load_model
 
         model = load_model(resolve(a.model))
