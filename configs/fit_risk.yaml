@@ -13,10 +13,15 @@ collect:
   # (issue 28): trials of one path share its features, so with 30 paths a bin of predicted
   # risk holds a few, and their own deviations (the path over-dispersion phi) do not average
   # out: an exactly calibrated model would show ECE 0.055 on 30 x 200 at phi 0.136, 0.023 on
-  # 200 x 30 (benchmarks/ece_floor.py on the earlier fit). The same 6,000 trials; the
-  # planned paths are scored with 200 trials each by evaluate.py and refine.py.
+  # 200 x 30 (benchmarks/ece_floor.py on the earlier fit). With phi 0.128 that floor is the
+  # same on 200 x 10 as on 200 x 30 (0.027-0.028, ece_floor.py --design): the paths'
+  # own deviations dominate, so 20 more trials per path buy nothing for the ECE and cost
+  # 4,000 trials (6 min). 200 x 10 is also the transfer scene's design (benchmarks/
+  # transfer.py). The paths, their order and their first 10 trial seeds are unchanged, and
+  # so is the model (the fit reads training paths only). The planned paths are scored with
+  # 200 trials each by evaluate.py and refine.py, where a path's own rate matters.
   eval_paths: 200
-  eval_trials: 30
+  eval_trials: 10
   max_states: 20
   shard_trials: 100
 model:
