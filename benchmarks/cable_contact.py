@@ -10,8 +10,13 @@ of the move's simulated time with a link of the cable touching the scene (the mo
 state and how many failed there, with their reasons. A diagnostic of where the feature and
 the physics part; it fits nothing and changes no model.
 
+With a scoring model (``--score FILE``; by default the planning model of a learned method,
+none for a model-free one) each state also carries its predicted risk r_i (Eq. 3's state
+term of the mean model) and the elements with r_e >= 0.005 there, beside the observed hazard:
+where along a path the model's error sits, also in a scene it never saw (``--scene``).
+
     python benchmarks/cable_contact.py [--task red] [--method risk_aware_learned]
-        [--model runs/default/model.pt] [--trials 40] [--seed 30000]
+        [--model runs/default/model.pt] [--score FILE] [--scene FILE] [--trials 40] [--seed 30000]
 
 Trial ``k`` is seeded ``training.shards.trial_seed(seed, 0, k)``; the default root 30000 is
 none of the roots evaluate.py (0), refine.py (2029) or the collection (0) draws from. Flown in
@@ -42,6 +47,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--method", default="risk_aware_learned",
                     choices=[m for m in METHODS if m not in RL_METHODS], help="planner whose path is flown")
     ap.add_argument("--model", default="runs/default/model.pt", help="model file the learned planners plan on")
+    ap.add_argument("--score", default=None,
+                    help="model file whose per-state r_i is reported (default: --model for a learned method)")
     ap.add_argument("--scene", default="configs/staircase.yaml")
     ap.add_argument("--kappa", type=float, default=1.0, help="risk_aware_pessimistic's kappa (evaluate.yaml's)")
     ap.add_argument("--trials", type=int, default=40)
@@ -75,11 +82,13 @@ def fly(scene, path, seeds, progress: bool = True) -> list[list]:
     return out
 
 
-def summary(path, contacts_feature, flights) -> list[dict]:
+def summary(path, contacts_feature, flights, element_risk=None, element_names=()) -> list[dict]:
     """Per state: the feature, the trials that reached it and failed there
     (:func:`training.metrics.state_hazards`, with the observed hazard and its CI), the mean
     contact share of their moves into it (None for s_0 or a state no trial reached) and the
-    failure reasons."""
+    failure reasons; with ``element_risk`` ((n, E) r_e of a model, columns
+    ``element_names``) also the state's predicted r_i = 1 - prod_e (1 - r_e) and the
+    elements with r_e >= 0.005."""
     failing = [f[-1] for f in flights if f[-1][2] is not None]  # each failed trial's last move
     h = state_hazards([m[0] for m in failing], len(path), len(flights))
     rows = []
@@ -90,29 +99,34 @@ def summary(path, contacts_feature, flights) -> list[dict]:
                      "hazard_ci": [h["ci_low"][i], h["ci_high"][i]],
                      "touch_share": float(np.mean(shares)) if shares else None,
                      "reasons": dict(Counter(m[2] for m in failing if m[0] == i))})
+        if element_risk is not None:
+            r = np.asarray(element_risk[i], dtype=float)
+            rows[-1]["predicted"] = float(-np.expm1(np.log1p(-r).sum()))
+            rows[-1]["elements"] = {n: round(float(v), 4) for n, v in zip(element_names, r) if v >= 0.005}
     return rows
 
 
 def main(argv: list[str] | None = None, progress: bool = True) -> dict:
     a = parse(argv)
     scene = envs.Scene(envs.load_config(resolve(a.scene)))
-    model = None
-    if a.method not in MODEL_FREE:
-        from risk.learned import load_model
+    from risk.learned import load_model
 
-        model = load_model(resolve(a.model))
+    model = None if a.method in MODEL_FREE else load_model(resolve(a.model))
+    score = model if a.score is None else load_model(resolve(a.score))
     if a.task not in scene.viewpoint_cells:
         raise ValueError(f"unknown task {a.task!r}; viewpoints: {sorted(scene.viewpoint_cells)}")
     path, _ = plan_task(a.method, scene, model, scene.start_cell, scene.viewpoint_cells[a.task], a.kappa)
     path = np.asarray(path)
     feats = risk.path_features(scene.feature_context, path)
     flights = fly(scene, path, [trial_seed(a.seed, 0, k) for k in range(a.trials)], progress)
-    states = summary(path, feats[:, risk.FEATURE_NAMES.index("tether_contacts")], flights)
+    er = None if score is None else score.risk(score.rows(scene.feature_context, path))
+    states = summary(path, feats[:, risk.FEATURE_NAMES.index("tether_contacts")], flights, er,
+                     () if score is None else score.element_names)
     failed = sum(r["failed"] for r in states)
     out = {"task": a.task, "method": a.method, "trials": a.trials, "observed_failure": failed / a.trials,
            "states": states}
-    if model is not None:
-        out["predicted"] = float(risk.path_risk(model.risk(model.rows(scene.feature_context, path))))
+    if score is not None:
+        out["predicted"] = float(risk.path_risk(er))
     return out
 
 

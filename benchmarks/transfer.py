@@ -33,7 +33,9 @@ which the simulator's gap turbulence depends on and no paper feature sees), and 
 beside the model on the same held-out paths and trials. The refit uses the model's OWN
 training trials (``collect.out`` of the ``fit_risk.py`` run config stored in the model file,
 checked to be complete and of the model's collection hash), fit_risk's train / validation
-split, hyper-parameters, seed and model kind (a joint head sees the free width too)
+split, hyper-parameters, seed and model kind (a joint head sees the free width too; a
+decomposed model gets a free-width curve and the pair selection may pick pairs with it, by
+the same test as the model's own pairs)
 (:func:`training.fit_risk.split_trials`, :func:`training.fit_risk.trial_batch`), the free
 width computed in the training scene (its grid under the collection's simulator overlay)
 and, for the held-out paths, in the new scene. So the refit differs from the model in that
@@ -60,6 +62,7 @@ import torch
 import envs
 import risk
 from risk.decomposed import check_kappa
+from risk.decomposed_fit import fit_decomposed, path_set
 from risk.features import FREE_WIDTH
 from risk.learned import LearnedRisk, fit_learned_risk, load_model
 from training import atomic
@@ -112,9 +115,8 @@ def check_args(a: argparse.Namespace) -> tuple[Path, Any]:
         check_kappa(a.kappa)
     except ValueError as e:
         raise ValueError(f"--kappa: {e}") from None
-    if a.free_width and not isinstance(model, LearnedRisk):
-        raise ValueError(f"--free-width refits a LearnedRisk model (model.interaction mlp or none); {a.model} is a "
-                         f"{type(model).__name__} (curves and pair elements): leave --free-width out")
+    if a.free_width and FREE_WIDTH in model.feature_names:
+        raise ValueError(f"--free-width: {a.model} has a {FREE_WIDTH!r} column already; refit a model without it")
     return scene, model
 
 
@@ -196,7 +198,7 @@ def predictions(ctx: risk.FeatureContext, model: LearnedRisk, plans: list[dict],
 
 
 # -- the free-width refit ------------------------------------------------------------------------
-def fit_config(model: LearnedRisk, model_path: Path) -> FitConfig:
+def fit_config(model, model_path: Path) -> FitConfig:
     """The ``fit_risk.py`` run config stored in the model file (``config["run"]``)."""
     run = model.config.get("run")
     if not isinstance(run, dict) or not isinstance(run.get("collect"), dict):
@@ -219,14 +221,16 @@ def cause_sets(causes: dict[str, list[str]], names: tuple[str, ...]) -> dict[str
     return out
 
 
-def refit(model: LearnedRisk, model_path: Path) -> dict:
+def refit(model, model_path: Path) -> dict:
     """Refit the model's kind on its own training trials with the free width as one more
     column.
 
-    Returns ``{"models": {"free_width": LearnedRisk}, "info": {...}}``. ``info`` is what the
-    JSON reports of the fit: feature names, interaction, trials folder, trial counts, cause
-    sets, ``fit`` (epochs, losses) and ``in_scene``: ECE / Brier on the training scene's
-    held-out eval trials of the model and of the refit."""
+    Returns ``{"models": {"free_width": model}, "info": {...}}``, the refit of the model's
+    class (``LearnedRisk`` or ``DecomposedRisk``). ``info`` is what the JSON reports of the
+    fit: feature names, interaction, trials folder, trial counts, cause sets, ``fit`` (epochs
+    and losses; for a decomposed model its pairs, validation NLL, pair selection and the
+    held-out shares) and ``in_scene``: ECE / Brier on the training scene's held-out eval
+    trials of the model and of the refit."""
     cfg = fit_config(model, model_path)
     trials, plans = model_trials(cfg, model, model_path, "--free-width")
     ctx = scene_context(cfg.collect.scene, cfg.collect.physics)
@@ -235,22 +239,35 @@ def refit(model: LearnedRisk, model_path: Path) -> dict:
     names = own_names + (FREE_WIDTH,)
     run_causes = cfg.element_causes()
     m = cfg.model
-    info: dict = {"feature_names": list(names), "interaction": model.interaction,
+    info: dict = {"feature_names": list(names), "interaction": getattr(model, "interaction", "pairs"),
                   "trials_folder": str(resolve(cfg.collect.out)),
                   "trials": {k: int(v.sum()) for k, v in zip(("train", "val", "eval"), masks)},
                   "causes": cause_sets(run_causes, names)}
     own = trial_batch(trials.select(masks[2]), cause_sets(run_causes, own_names), own_names,
                       model_rows(own_names, ctx))
     with torch.no_grad():
-        info["in_scene"] = {"model": _ece_brier(model.path_risk(own).numpy(), own)}
+        info["in_scene"] = {"model": _ece_brier(np.asarray(model.path_risk(own)), own)}
     causes = cause_sets(run_causes, names)
     tb, vb, eb = (trial_batch(trials.select(k), causes, names, model_rows(names, ctx)) for k in masks)
-    fit = fit_learned_risk(tb, vb, feature_names=names, hidden=m.hidden, lr=m.lr, max_epochs=m.max_epochs,
-                           patience=m.patience, batch_size=m.batch_size, seed=cfg.seed, interaction=model.interaction)
+    if isinstance(model, LearnedRisk):
+        fit = fit_learned_risk(tb, vb, feature_names=names, hidden=m.hidden, lr=m.lr, max_epochs=m.max_epochs,
+                               patience=m.patience, batch_size=m.batch_size, seed=cfg.seed,
+                               interaction=model.interaction)
+        new = fit.model
+        info["fit"] = {"epochs": fit.epochs, "train_nll": fit.train_nll, "val_nll": fit.val_nll}
+    else:  # curves and pair elements: fit_risk's decomposed fit, the free width one more curve
+        dfit = fit_decomposed(path_set(tb, trials.path_id[masks[0]]), path_set(vb, trials.path_id[masks[1]]),
+                              names, m.decomposed(cfg.seed))
+        new = dfit.model
+        info["fit"] = {"pairs": list(new.pair_names), "val_nll": dfit.val_nll,
+                       "curves_val_nll": dfit.curves_val_nll, "pair_selection": dfit.selection,
+                       "seconds": dfit.seconds["total"]}
+        ev, conv = trials.select(masks[2]), model_rows(names, ctx)  # fit_risk's shares: held-out paths, per trial
+        shares = risk.element_shares(new, [conv(ev.trial_features(t), ev.trial_cells(t)) for t in range(len(ev))])
+        info["fit"] |= {"shares": shares, "one_feature_share": risk.one_feature_share(new, shares)}
     with torch.no_grad():
-        info["in_scene"][FREE_WIDTH] = _ece_brier(fit.model.path_risk(eb).numpy(), eb)
-    info["fit"] = {"epochs": fit.epochs, "train_nll": fit.train_nll, "val_nll": fit.val_nll}
-    return {"models": {FREE_WIDTH: fit.model}, "info": info}
+        info["in_scene"][FREE_WIDTH] = _ece_brier(np.asarray(new.path_risk(eb)), eb)
+    return {"models": {FREE_WIDTH: new}, "info": info}
 
 
 def _ece_brier(pred: np.ndarray, batch) -> dict[str, float]:

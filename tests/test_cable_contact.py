@@ -43,3 +43,27 @@ def test_bad_arguments_are_named():
         cable_contact.parse(["--trials", "0"])
     with pytest.raises(SystemExit):
         cable_contact.parse(["--method", "rl"])
+
+
+def test_scoring_model_gives_each_state_its_risk_and_they_make_the_paths(tmp_path):
+    from tests.test_decomposed import synthetic_model
+
+    model = synthetic_model(seed=3, members=2)
+    f = tmp_path / "model.pt"
+    model.save(f)
+    args = ["--task", "green", "--method", "shortest", "--trials", "2"]
+    plain = cable_contact.main(args, progress=False)
+    assert "predicted" not in plain and all("predicted" not in s for s in plain["states"])
+    out = cable_contact.main([*args, "--score", str(f)], progress=False)
+    st = out["states"]
+    scene = envs.Scene(envs.load_config())
+    path = np.array([s["cell"] for s in st])
+    r = model.risk(model.rows(scene.feature_context, path))
+    assert [s["predicted"] for s in st] == pytest.approx((1 - np.prod(1 - r, axis=1)).tolist(), abs=1e-12)
+    assert out["predicted"] == pytest.approx(1 - np.prod([1 - s["predicted"] for s in st]), abs=1e-12)
+    for s, row in zip(st, r):
+        assert set(s["elements"]) == {n for n, v in zip(model.element_names, row) if v >= 0.005}
+    # the flights do not depend on the scoring model
+    assert [(s["reached"], s["failed"]) for s in st] == [(s["reached"], s["failed"]) for s in plain["states"]]
+    with pytest.raises(ValueError, match="nothing.pt"):
+        cable_contact.main([*args, "--score", str(tmp_path / "nothing.pt")], progress=False)

@@ -241,6 +241,49 @@ def test_transfer_free_width_refits_on_the_models_own_trials(tmp_path, monkeypat
     assert "free_width" not in plain and "predicted_free_width" not in plain["per_path"][0]
 
 
+def test_transfer_free_width_refits_a_decomposed_model_as_fit_risk_would(tmp_path, monkeypatch):
+    """A curves-and-pairs model gets a free-width curve: fit_risk's decomposed fit on the
+    model's own trials and split, its pairs setting and seed, the free width one more column."""
+    from tests.test_decomposed import synthetic_model
+    from training import config as C
+    from training.fit_risk import FitConfig, ModelConfig
+
+    collect = _fake_collection(tmp_path / "trials")
+    run = FitConfig(collect=collect, model=ModelConfig(interaction="pairs", members=2, pairs=["distance:stop"],
+                                                       val_fraction=0.5, stop=True))
+    model = synthetic_model(members=2)
+    model.config = {"scene_config_hash": "h0", "run": C.to_dict(run)}
+    model.save(tmp_path / "model.pt")
+    mod = _transfer()
+    _no_flying(mod, monkeypatch)
+    fits = []
+    real_fit = mod.fit_decomposed
+    monkeypatch.setattr(mod, "fit_decomposed", lambda *a, **k: fits.append(a) or real_fit(*a, **k))
+    res = mod.main(["--scene", str(WIDE), "--model", str(tmp_path / "model.pt"), "--paths", "2", "--trials", "3",
+                    "--out", str(tmp_path / "out"), "--free-width"])
+    fw = res["free_width"]
+    names = list(FEATURE_NAMES) + ["stop", "free_width"]
+    assert fw["feature_names"] == names and fw["interaction"] == "pairs"
+    assert fw["trials"] == {"train": 8, "val": 8, "eval": 4}
+    assert fw["fit"]["pairs"] == ["distance:stop"]  # the run's fixed pairs, no selection
+    assert set(fw["fit"]["shares"]) == set(names) | {"distance:stop"}
+    assert sum(fw["fit"]["shares"].values()) == pytest.approx(1.0)
+    assert fw["fit"]["one_feature_share"] == pytest.approx(sum(fw["fit"]["shares"][n] for n in names))
+    assert len(fits) == 1
+    train, val, fnames, cfg = fits[0]
+    assert tuple(fnames) == tuple(names) and cfg.members == 2 and cfg.seed == 0
+    assert train.feats.shape[2] == val.feats.shape[2] == len(names)
+    assert all(0 <= r["predicted_free_width"] < 1 for r in res["per_path"])
+    # a model that has the column already is refused, naming it
+    from risk.decomposed import DecomposedRisk
+    from tests.test_decomposed import KNOTS
+
+    knots = [KNOTS[n] for n in names[:-1]] + [[0.5, 2.0]]
+    DecomposedRisk(names, knots, [np.full((1, len(k)), 0.01) for k in knots]).save(tmp_path / "fw.pt")
+    with pytest.raises(ValueError, match="'free_width' column already"):
+        mod.check_args(mod.parse(["--model", str(tmp_path / "fw.pt"), "--free-width"]))
+
+
 def test_free_width_column_uses_each_scenes_own_grid(tmp_path):
     """The refit's rows: the model's columns, then the free width of the context given."""
     import numpy as np
