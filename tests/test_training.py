@@ -611,3 +611,24 @@ def test_ece_of_counts_is_ece_on_the_trials_and_the_null_floor_behaves():
         ece_null(np.r_[r[:-1], 1.5], np.full(12, 10), 0.0)
     with pytest.raises(ValueError, match="trials >= 1"):
         ece_null(r, np.zeros(12, int), 0.0)
+
+
+def test_held_out_paths_that_repeat_a_training_path_are_not_held_out():
+    """Held out means paths the model never trained on: an eval path with the cells of a
+    training path is scored neither way; its trials are in no mask."""
+    from types import SimpleNamespace
+
+    from training.fit_risk import repeated_paths, split_trials
+
+    a, b, c, d = ([[0, 0, 0], [0, 0, i]] for i in range(1, 5))
+    plans = {0: {"split": "eval", "cells": a}, 1: {"split": "eval", "cells": c}, 2: {"split": "eval", "cells": a},
+             3: {"split": "train", "cells": b}, 4: {"split": "train", "cells": c}, 5: {"split": "train", "cells": d}}
+    assert repeated_paths(plans) == {1}
+    trials = SimpleNamespace(path_id=np.repeat(np.arange(6), 3))
+    tr, va, ev = split_trials(trials, plans, seed=0, val_fraction=0.34)
+    assert sorted(set(trials.path_id[ev].tolist())) == [0, 2]  # a repeat within the eval paths stays
+    assert not (tr | va | ev)[trials.path_id == 1].any()
+    assert sorted(set(trials.path_id[tr | va].tolist())) == [3, 4, 5] and not (tr & va).any()
+    plans[0]["cells"] = plans[2]["cells"] = b
+    with pytest.raises(ValueError, match="every held-out path repeats a training path"):
+        split_trials(trials, plans, seed=0, val_fraction=0.34)

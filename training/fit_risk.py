@@ -43,8 +43,8 @@ from training.log import LOGGER, add_quiet, quiet_requested, setup
 from training.metrics import brier, ece, ece_null, per_path
 from training.shards import PLAN_FILE, ShardPlan, Trials, load_trials
 
-__all__ = ["ModelConfig", "FitConfig", "main", "DEFAULT_CAUSES", "load_plans", "split_trials", "trial_batch",
-           "input_rows", "METRICS"]
+__all__ = ["ModelConfig", "FitConfig", "main", "DEFAULT_CAUSES", "load_plans", "repeated_paths", "split_trials",
+           "trial_batch", "input_rows", "METRICS"]
 
 METRICS = "metrics.json"
 """The file the job writes last: a run folder without it is unfinished."""
@@ -266,10 +266,21 @@ def model_trials(cfg: FitConfig, model, model_path: Path, who: str) -> tuple[Tri
     return trials, load_plans(folder)
 
 
+def repeated_paths(plans: dict[int, dict]) -> set[int]:
+    """Ids of the plan's eval paths whose cells are those of one of its training paths. The
+    plan draws its families independently, and a drawn route can come out as a route drawn
+    for training (the ``planner`` and ``shortest`` families often do): such a path is not one
+    the model never trained on, only other trials of it."""
+    train = {tuple(map(tuple, p["cells"])) for p in plans.values() if p["split"] == "train"}
+    return {int(i) for i, p in plans.items() if p["split"] == "eval" and tuple(map(tuple, p["cells"])) in train}
+
+
 def split_trials(trials: Trials, plans: dict[int, dict], seed: int, val_fraction: float):
     """Boolean trial masks (train, validation, held-out eval): the plan's eval paths are
-    held out; the training paths are split by path (never by trial) into fitting and
-    early-stopping paths, the validation share drawn with ``seed``."""
+    held out, except those that repeat a training path (:func:`repeated_paths`: scored
+    neither way, since held out means paths the model never trained on); the training paths
+    are split by path (never by trial) into fitting and early-stopping paths, the
+    validation share drawn with ``seed``."""
     split = np.array([plans[int(p)]["split"] for p in trials.path_id])
     rng = np.random.default_rng(seed)
     train_ids = np.array(sorted({int(p) for p, s in zip(trials.path_id, split) if s == "train"}))
@@ -278,9 +289,12 @@ def split_trials(trials: Trials, plans: dict[int, dict], seed: int, val_fraction
     n_val = max(1, int(round(val_fraction * len(train_ids))))
     val_ids = set(rng.choice(train_ids, n_val, replace=False).tolist())
     is_val = np.array([int(p) in val_ids for p in trials.path_id]) & (split == "train")
-    is_eval = split == "eval"
-    if not is_eval.any():
+    if not (split == "eval").any():
         raise ValueError("no held-out paths: set collect.eval_paths >= 1")
+    is_eval = (split == "eval") & ~np.isin(trials.path_id, sorted(repeated_paths(plans)))
+    if not is_eval.any():
+        raise ValueError("every held-out path repeats a training path, so none is held out: "
+                         "set collect.eval_paths higher or collect.seed to another draw")
     return (split == "train") & ~is_val, is_val, is_eval
 
 
@@ -409,7 +423,8 @@ def _fit(cfg: FitConfig, out_dir: Path, trial_dir: Path, t0: float, t_collect: f
         "epochs": epochs,
         **extra,
         "trials": {"train": int(is_train.sum()), "val": int(is_val.sum()), "eval": int(is_eval.sum())},
-        "paths": {"train": int(len(train_ids) - n_val), "val": n_val, "eval": len(paths)},
+        "paths": {"train": int(len(train_ids) - n_val), "val": n_val, "eval": len(paths),
+                  "eval_repeating_training": len(repeated_paths(plans))},
         "failure_reasons": {r: int((trials.reason == r).sum()) for r in sorted(set(trials.reason)) if r},
         "seconds": {"collect": t_collect, "fit": t_fit, "compare": t_compare, "total": time.perf_counter() - t0},
         "held_out_paths": paths,
