@@ -30,17 +30,21 @@ Every table is log-hazards at knots (h = exp(theta)); a roughness penalty on the
 (second differences along each curve, first differences along each pair axis, per knot
 step) keeps tables smooth where data are thin. It is on h, not theta: the likelihood's
 gradient in theta scales with h, and a penalty on theta would hold a small pair at zero
-however strongly the data ask for it. Deterministic for a seed (CPU, one thread).
+however strongly the data ask for it. The maps from knot hazards to rows are sparse products
+(:class:`_Sparse`; 7x faster a step than dense ones on the main job's data). Deterministic for
+a seed (CPU, one thread).
 """
 
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from itertools import combinations
 
 import numpy as np
+import scipy.sparse as sp
 import torch
 
 from .decomposed import DecomposedRisk, check_pairs, interp_weights, make_knots, pair_name, purify
@@ -223,9 +227,9 @@ class _Data:
         for q, (a, b) in enumerate(spec.pairs):
             e = len(spec.knots) + q
             col_cause[:, self.offsets[e]:self.offsets[e + 1]] = (ps.cause[:, a] | ps.cause[:, b])[:, None]
-        self.A = torch.from_numpy(a_mat)
-        self.J = torch.from_numpy(j_mat)
-        self.Cm = torch.from_numpy(j_mat * col_cause)
+        self.mats = tuple(sp.csr_matrix(m) for m in (a_mat, j_mat, j_mat * col_cause))
+        """A, J, Cm as scipy CSR (R, N)."""
+        self.sA, self.sJ, self.sCm = (_Sparse(m) for m in self.mats)
         self.failed = torch.from_numpy(ps.fail >= 0)
         self.count = torch.from_numpy(ps.count).double()
 
@@ -234,6 +238,48 @@ def _add(out: np.ndarray, col: np.ndarray, w: np.ndarray) -> None:
     """out[p, l, col[p, l]] += w[p, l]."""
     pi, li = np.indices(col.shape)
     np.add.at(out, (pi, li, col), w)
+
+
+class _Sparse:
+    """A fixed (R, N) matrix W kept as CSR twice, W and W^T, for ``apply(h) = h @ W.T``.
+
+    The interpolation maps are 2-9% non-zero, and a dense product streams all of W (8 MB for
+    the main job's rows) through memory at every step: the fit was bound by that traffic
+    (``studies/fit_step_cost.py``). The transposed copy makes the backward product a sparse
+    one too (torch's own sparse backward transposes W at every call). A CSR row's non-zeros
+    are summed in the same order whatever the other rows or columns are, so a product's
+    entries do not depend on how members or candidates are batched."""
+
+    def __init__(self, w):
+        w = sp.csr_matrix(w, dtype=float)
+        self.shape = w.shape
+        self.w, self.wt = _torch_csr(w), _torch_csr(w.T.tocsr())
+
+    def apply(self, h: torch.Tensor) -> torch.Tensor:
+        """(M, N) -> (M, R)."""
+        return _SparseProduct.apply(h, self.w, self.wt)
+
+
+def _torch_csr(m) -> torch.Tensor:
+    m.sort_indices()
+    with warnings.catch_warnings():  # torch calls its CSR layout "beta"; products are all this uses
+        warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta state")
+        return torch.sparse_csr_tensor(torch.from_numpy(m.indptr.astype(np.int64)),
+                                       torch.from_numpy(m.indices.astype(np.int64)),
+                                       torch.from_numpy(m.data.astype(np.float64)), size=m.shape)
+
+
+class _SparseProduct(torch.autograd.Function):
+    """h @ W.T for a constant sparse W: forward W h^T, backward W^T g^T (both CSR)."""
+
+    @staticmethod
+    def forward(ctx, h, w, wt):
+        ctx.wt = wt
+        return (w @ h.T.contiguous()).T
+
+    @staticmethod
+    def backward(ctx, g):
+        return (ctx.wt @ g.T.contiguous()).T, None, None
 
 
 class _Tables(torch.nn.Module):
@@ -271,6 +317,7 @@ class _Tables(torch.nn.Module):
             for c, v in row.items():
                 d[r, c] = v
         self.register_buffer("diff", torch.from_numpy(d))
+        self._diff = _Sparse(d) if len(rows) else None
 
     def knot_hazards(self) -> torch.Tensor:
         return torch.exp(self.theta.clamp(-20, 5)) * self.mask
@@ -278,16 +325,16 @@ class _Tables(torch.nn.Module):
     def row_nll(self, d: _Data, h: torch.Tensor | None = None) -> torch.Tensor:
         """(M, R) negative log likelihood of each row (one trial of it)."""
         h = self.knot_hazards() if h is None else h
-        before = h @ d.A.T
-        h_j = h @ d.J.T
-        h_c = (h @ d.Cm.T).clamp(min=1e-12)
+        before = d.sA.apply(h)
+        h_j = d.sJ.apply(h)
+        h_c = d.sCm.apply(h).clamp(min=1e-12)
         fail_term = torch.log(-torch.expm1(-h_c)) - (h_j - h_c)
         return before - torch.where(d.failed[None], fail_term, torch.zeros_like(fail_term))
 
     def roughness(self) -> torch.Tensor:
         if self.diff.shape[0] == 0:
             return torch.zeros(self.theta.shape[0], dtype=torch.float64)
-        return (self.knot_hazards() @ self.diff.T).pow(2).sum(1)
+        return self._diff.apply(self.knot_hazards()).pow(2).sum(1)
 
     def tables(self, spec: _Spec) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """(curves [(M, n_k)], pairs [(M, na, nb)]) of knot hazards."""
@@ -399,71 +446,100 @@ def _rank(spec: _Spec, start: np.ndarray, train: _Data, val: _Data, cfg: Decompo
     screen. The curves are refitted with each pair, since a pair (a hazard >= 0) can only add
     risk: on frozen curves it could not take back what the curves spread over states where a
     pair of features says there is none. The candidates, their pair blocks padded to one
-    width, are fitted together as a batch of independent problems."""
+    width, are fitted together as a batch of independent problems (:class:`_RankBatch`)."""
     n_c = sum(len(t) for t in spec.knots)
     sizes = [len(ka) * len(kb) for ka, kb in spec.pair_knots]
     width, q = n_c + max(sizes), len(sizes)
     off = np.concatenate([[n_c], n_c + np.cumsum(sizes)]).astype(int)
 
-    def stack(d: _Data) -> list[torch.Tensor]:
-        mats = []
-        for m in (d.A, d.J, d.Cm):
-            out = torch.zeros((q, m.shape[0], width), dtype=torch.float64)
-            out[:, :, :n_c] = m[:, :n_c]
-            for i in range(q):
-                out[i, :, n_c:n_c + sizes[i]] = m[:, off[i]:off[i + 1]]
-            mats.append(out)
-        return mats
+    def stack(d: _Data) -> list[_Sparse]:
+        """Each of A, J, Cm as one block-diagonal map, a (R, width) block per candidate:
+        the curves' columns, then the candidate's pair block, then zeros to the width."""
+        out = []
+        for m in d.mats:
+            m = m.tocsc()
+            blocks = [sp.hstack([m[:, :n_c], m[:, off[i]:off[i + 1]],
+                                 sp.csc_matrix((m.shape[0], width - n_c - sizes[i]))], format="csr") for i in range(q)]
+            out.append(_Sparse(sp.block_diag(blocks, format="csr")))
+        return out
 
     tm, vm = stack(train), stack(val)
     valid = torch.zeros((q, width), dtype=torch.float64)
     theta0 = np.full((q, width), np.log(1e-3))
     theta0[:, :n_c] = start[:n_c]
-    diff = torch.zeros((q, 2 * width, width), dtype=torch.float64)
+    diffs = []
     for i, (ka, kb) in enumerate(spec.pair_knots):
         valid[i, : n_c + sizes[i]] = 1.0
         theta0[i, n_c:n_c + sizes[i]] = start[off[i]:off[i + 1]]
-        r, nb = 0, len(kb)
+        rows, cols, vals = [], [], []
         o = 0
         for t in spec.knots:  # curves: second differences
             for j in range(1, len(t) - 1):
-                diff[i, r, o + j - 1], diff[i, r, o + j], diff[i, r, o + j + 1] = 1.0, -2.0, 1.0
-                r += 1
+                r = len(rows) // 3
+                rows += [r] * 3
+                cols += [o + j - 1, o + j, o + j + 1]
+                vals += [1.0, -2.0, 1.0]
             o += len(t)
+        nb = len(kb)
         for ia in range(len(ka)):
             for ib in range(nb):
                 for ja, jb in ((ia + 1, ib), (ia, ib + 1)):
                     if ja < len(ka) and jb < nb:
-                        diff[i, r, n_c + ia * nb + ib], diff[i, r, n_c + ja * nb + jb] = -1.0, 1.0
-                        r += 1
-    theta = torch.nn.Parameter(torch.from_numpy(theta0))
-    opt = torch.optim.Adam([theta], lr=cfg.lr)
-
-    def nll(mats, d: _Data) -> torch.Tensor:  # (Q, R)
-        h = (torch.exp(theta.clamp(-20, 5)) * valid)[:, :, None]
-        before, h_j, h_c = (torch.bmm(m, h)[..., 0] for m in mats)
-        h_c = h_c.clamp(min=1e-12)
-        fail_term = torch.log(-torch.expm1(-h_c)) - (h_j - h_c)
-        return before - torch.where(d.failed[None], fail_term, torch.zeros_like(fail_term))
-
-    tw = train.count[None]
+                        r = rows[-1] + 1 if rows else 0
+                        rows += [r, r]
+                        cols += [n_c + ia * nb + ib, n_c + ja * nb + jb]
+                        vals += [-1.0, 1.0]
+        diffs.append(sp.csr_matrix((vals, (rows, cols)), shape=(2 * width, width)))
+    diff = _Sparse(sp.block_diag(diffs, format="csr"))
+    problem = _RankBatch(theta0, valid, diff, tm, vm, train, val, cfg)
     best, bad = np.full(q, np.inf), np.zeros(q, dtype=int)
     for step in range(1, cfg.rank_steps + 1):
-        opt.zero_grad()
-        rough = torch.einsum("qdw,qw->qd", diff, torch.exp(theta.clamp(-20, 5)) * valid).pow(2).sum(1)
-        loss = ((nll(tm, train) * tw).sum(1) / train.ps.trials + cfg.smooth * rough).sum()
-        loss.backward()
-        opt.step()
-        if step % cfg.check_every:
+        va = problem.step(check=step % cfg.check_every == 0)
+        if va is None:
             continue
-        with torch.no_grad():
-            va = ((nll(vm, val) * val.count[None]).sum(1) / val.ps.trials).numpy()
         better = va < best - 1e-7
         best[better] = va[better]
         bad = np.where(better, 0, bad + cfg.check_every)
         if step >= cfg.min_steps and (bad >= cfg.patience).all():
             break
     return best
+
+
+class _RankBatch:
+    """The ranking's candidates as one problem: their parameters (Q, W) and Adam state, and
+    their maps as block-diagonal sparse maps (a block per candidate; ``tm``, ``vm`` A, J, Cm
+    of the training and validation rows, ``diff`` the roughness), so that a step costs the
+    candidates' non-zeros."""
+
+    def __init__(self, theta0, valid, diff: _Sparse, tm, vm, train: _Data, val: _Data, cfg: DecomposedFitConfig):
+        self.q = len(theta0)
+        self.theta = torch.nn.Parameter(torch.from_numpy(theta0.copy()))
+        self.opt = torch.optim.Adam([self.theta], lr=cfg.lr)
+        self.valid, self.diff, self.tm, self.vm = valid, diff, tm, vm
+        self.train, self.val, self.smooth = train, val, cfg.smooth
+
+    def _h(self) -> torch.Tensor:  # (1, Q W)
+        return (torch.exp(self.theta.clamp(-20, 5)) * self.valid).reshape(1, -1)
+
+    def _nll(self, mats, d: _Data) -> torch.Tensor:  # (Q, R)
+        h = self._h()
+        before, h_j, h_c = (m.apply(h).reshape(self.q, -1) for m in mats)
+        h_c = h_c.clamp(min=1e-12)
+        fail_term = torch.log(-torch.expm1(-h_c)) - (h_j - h_c)
+        return before - torch.where(d.failed[None], fail_term, torch.zeros_like(fail_term))
+
+    def step(self, check: bool) -> np.ndarray | None:
+        """One Adam step; with ``check``, then the validation NLL per candidate."""
+        self.opt.zero_grad()
+        rough = self.diff.apply(self._h()).reshape(self.q, -1).pow(2).sum(1)
+        tr = self.train
+        loss = ((self._nll(self.tm, tr) * tr.count[None]).sum(1) / tr.ps.trials + self.smooth * rough).sum()
+        loss.backward()
+        self.opt.step()
+        if not check:
+            return None
+        with torch.no_grad():
+            return ((self._nll(self.vm, self.val) * self.val.count[None]).sum(1) / self.val.ps.trials).numpy()
 
 
 def _path_nll(tables: _Tables, d: _Data) -> np.ndarray:

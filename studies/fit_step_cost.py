@@ -1,17 +1,19 @@
-"""What one step of the decomposed fit costs, and whether sparse table products would cut it.
+"""What one step of the decomposed fit costs with dense and with sparse table products.
 
-The decomposed fit (``risk/decomposed_fit.py``) takes 48-64 s on a 2-core machine, against
-issue 28's 60 s. Each Adam step multiplies the knot hazards of every ensemble member by the
-rows' interpolation weights (``_Data.A``, ``J``, ``Cm``), which are mostly zeros. This builds
-those matrices for the main job's training trials and the default model's pairs, and times
-one loss-and-gradient step of an 8-member table set with the products dense (as the fit does)
-and with torch's CSR and COO sparse tensors, single threaded as in the fit. It fits nothing.
+Each Adam step of the decomposed fit (``risk/decomposed_fit.py``) multiplies the knot
+hazards of every ensemble member by the rows' interpolation weights (``_Data.mats``: A, J,
+Cm), which are mostly zeros. This builds those matrices for the main job's training trials
+and the default model's pairs, and times one loss-and-gradient step of an 8-member table set
+with the products dense (the fit before 2026-12-24, 48-64 s a fit on a 2-core machine), with
+torch's own CSR and COO sparse tensors (whose backward transposes the matrix at every call),
+and with the fit's own map (``_Sparse``: CSR of the matrix and of its transpose, so that
+the backward product is sparse too), single threaded as in the fit. It fits nothing.
 
     python studies/fit_step_cost.py [--trials runs/trials/default] [--model runs/default/model.pt]
         [--steps 20]
 
-One JSON line: the matrices' shape and density, seconds per step per layout and the loss
-(the same in every layout up to rounding).
+One JSON line: the matrices' shape and density, seconds per step per layout (``fit`` is the
+fit's own) and the loss (the same in every layout up to rounding).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from pathlib import Path
 
 import torch
 
-from risk.decomposed_fit import _Data, _spec, _Tables, path_set
+from risk.decomposed_fit import _Data, _Sparse, _spec, _Tables, path_set
 from risk.learned import load_model
 from training import config as C
 from training.collect_trials import resolve
@@ -55,19 +57,24 @@ def main(argv: list[str] | None = None) -> dict:
 
     def step(a_m, j_m, c_m) -> float:
         h = tables.knot_hazards()
-        before, h_j = (a_m @ h.T).T, (j_m @ h.T).T
-        h_c = (c_m @ h.T).T.clamp(min=1e-12)
+        if isinstance(a_m, _Sparse):
+            before, h_j, h_c = a_m.apply(h), j_m.apply(h), c_m.apply(h).clamp(min=1e-12)
+        else:
+            before, h_j = (a_m @ h.T).T, (j_m @ h.T).T
+            h_c = (c_m @ h.T).T.clamp(min=1e-12)
         fail_term = torch.log(-torch.expm1(-h_c)) - (h_j - h_c)
         loss = ((before - torch.where(d.failed[None], fail_term, torch.zeros_like(fail_term))) * w).sum()
         tables.theta.grad = None
         loss.backward()
         return float(loss.detach())
 
-    out = {"rows": int(d.A.shape[0]), "knots": int(d.A.shape[1]),
-           "density": {k: float((m != 0).double().mean()) for k, m in (("A", d.A), ("J", d.J), ("Cm", d.Cm))}}
-    layouts = {"dense": lambda m: m, "csr": lambda m: m.to_sparse_csr(), "coo": lambda m: m.to_sparse()}
+    dense = [torch.from_numpy(m.toarray()) for m in d.mats]
+    out = {"rows": int(dense[0].shape[0]), "knots": int(dense[0].shape[1]),
+           "density": {k: float(m.nnz / (m.shape[0] * m.shape[1])) for k, m in zip(("A", "J", "Cm"), d.mats)}}
+    layouts = {"dense": lambda i: dense[i], "csr": lambda i: dense[i].to_sparse_csr(),
+               "coo": lambda i: dense[i].to_sparse(), "fit": lambda i: _Sparse(d.mats[i])}
     for name, conv in layouts.items():
-        mats = tuple(conv(m) for m in (d.A, d.J, d.Cm))
+        mats = tuple(conv(i) for i in range(3))
         step(*mats)
         t = time.perf_counter()
         for _ in range(a.steps):

@@ -256,6 +256,46 @@ def test_min_z_keeps_only_pairs_whose_gain_stands_out_of_the_path_noise():
     assert none.model.pair_names == () and not any(s["kept"] for s in none.selection)
 
 
+def test_sparse_products_match_the_dense_product_and_its_gradient():
+    import torch
+
+    from risk.decomposed_fit import _Sparse
+
+    rng = np.random.default_rng(3)
+    w = rng.random((40, 25)) * (rng.random((40, 25)) < 0.1)
+    w[7] = 0.0  # an empty row
+    m = _Sparse(w)
+    h = torch.from_numpy(rng.random((5, 25))).requires_grad_()
+    g = torch.from_numpy(rng.random((5, 40)))
+    out = m.apply(h)
+    (out * g).sum().backward()
+    np.testing.assert_allclose(out.detach().numpy(), h.detach().numpy() @ w.T, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(h.grad.numpy(), g.numpy() @ w, rtol=1e-13, atol=1e-15)
+    # a member's products do not depend on the others batched with it
+    one = m.apply(h.detach()[2:3])
+    assert torch.equal(one[0], out.detach()[2])
+
+
+def test_ranking_batch_scores_each_candidate_as_if_it_were_fitted_alone():
+    from dataclasses import replace
+
+    from risk.decomposed_fit import _Data, _init, _rank, _spec
+
+    train, _ = planted(120, 6, 0)
+    val, _ = planted(60, 6, 1)
+    cfg = DecomposedFitConfig(rank_steps=60, min_steps=0, patience=10_000)  # no early stop: same steps
+    rc = replace(cfg, pair_knots=cfg.rank_knots)
+    cands = [(0, 6), (0, 3), (3, 6), (1, 2)]
+    spec = _spec(NAMES, train, cands, rc)
+    start = _init(spec, {})
+    together = _rank(spec, start, _Data(train, spec), _Data(val, spec), cfg)
+    for i, c in enumerate(cands):
+        one = _spec(NAMES, train, [c], rc)
+        alone = _rank(one, _init(one, {}), _Data(train, one), _Data(val, one), cfg)
+        assert alone[0] == pytest.approx(together[i], rel=1e-12)
+    assert together[0] < together[3]  # the planted distance x stop beats an empty pair
+
+
 @pytest.mark.parametrize("value", [-1.0, float("inf"), float("nan"), "2"])
 def test_bad_min_z_is_refused_naming_the_key(value):
     with pytest.raises(ValueError, match="model.min_z"):
