@@ -264,9 +264,11 @@ def _torch_csr(m) -> torch.Tensor:
     m.sort_indices()
     with warnings.catch_warnings():  # torch calls its CSR layout "beta"; products are all this uses
         warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta state")
+        # scipy's canonical CSR (sorted, in range) is valid by construction: no invariant checks
         return torch.sparse_csr_tensor(torch.from_numpy(m.indptr.astype(np.int64)),
                                        torch.from_numpy(m.indices.astype(np.int64)),
-                                       torch.from_numpy(m.data.astype(np.float64)), size=m.shape)
+                                       torch.from_numpy(m.data.astype(np.float64)), size=m.shape,
+                                       check_invariants=False)
 
 
 class _SparseProduct(torch.autograd.Function):

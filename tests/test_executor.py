@@ -126,7 +126,9 @@ def _kill_one_worker_mid_collection(out: Path, backend: str) -> subprocess.Compl
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-@pytest.mark.parametrize("backend", ["process", pytest.param("ray", marks=needs_ray)])
+# the ray case is slow (18 s; the default suite stays under 10 min on 2 cores): ray's own
+# actor replacement is in the default suite below
+@pytest.mark.parametrize("backend", ["process", pytest.param("ray", marks=[needs_ray, pytest.mark.slow])])
 def test_collection_survives_a_killed_worker(tmp_path, backend):
     """SIGKILL one of two workers inside a shard: the collection finishes, every shard once."""
     res = _kill_one_worker_mid_collection(tmp_path / "t", backend)
@@ -202,6 +204,7 @@ def test_an_unreachable_cluster_fails_fast_and_writes_nothing(tmp_path):
 
 
 # -- the throughput benchmark measures what collection flies ------------------------------------
+@pytest.mark.slow  # 22 s of flights; a benchmark's own check, kept out of the default suite
 def test_bench_env_flies_the_main_jobs_first_jobs_and_times_the_engine():
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import bench_env
