@@ -252,7 +252,6 @@ class _Sparse:
 
     def __init__(self, w):
         w = sp.csr_matrix(w, dtype=float)
-        self.shape = w.shape
         self.w, self.wt = _torch_csr(w), _torch_csr(w.T.tocsr())
 
     def apply(self, h: torch.Tensor) -> torch.Tensor:
@@ -314,12 +313,10 @@ class _Tables(torch.nn.Module):
                         rows.append({o + ia * nb + ib: -1.0, o + (ia + 1) * nb + ib: 1.0})
                     if ib + 1 < nb:
                         rows.append({o + ia * nb + ib: -1.0, o + ia * nb + ib + 1: 1.0})
-        d = np.zeros((len(rows), n))
-        for r, row in enumerate(rows):
-            for c, v in row.items():
-                d[r, c] = v
-        self.register_buffer("diff", torch.from_numpy(d))
-        self._diff = _Sparse(d) if len(rows) else None
+        r_i = [r for r, row in enumerate(rows) for _ in row]
+        c_i = [c for row in rows for c in row]
+        vals = [v for row in rows for v in row.values()]
+        self._diff = _Sparse(sp.csr_matrix((vals, (r_i, c_i)), shape=(len(rows), n))) if rows else None
 
     def knot_hazards(self) -> torch.Tensor:
         return torch.exp(self.theta.clamp(-20, 5)) * self.mask
@@ -334,7 +331,7 @@ class _Tables(torch.nn.Module):
         return before - torch.where(d.failed[None], fail_term, torch.zeros_like(fail_term))
 
     def roughness(self) -> torch.Tensor:
-        if self.diff.shape[0] == 0:
+        if self._diff is None:
             return torch.zeros(self.theta.shape[0], dtype=torch.float64)
         return self._diff.apply(self.knot_hazards()).pow(2).sum(1)
 
