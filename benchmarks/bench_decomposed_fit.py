@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> dict:
     trials, _ = load_trials(folder)
     is_train, is_val, _ = fit_risk.split_trials(trials, fit_risk.load_plans(folder), cfg.seed, cfg.model.val_fraction)
     names = cfg.feature_names
-    tb, vb = (fit_risk.trial_batch(trials.select(m), cfg.element_causes(), names, fit_risk.input_rows(names))
+    tb, vb = (fit_risk.trial_batch(trials.select(m), cfg.element_causes(), names, fit_risk.input_rows(names, cfg.scene_context()))
               for m in (is_train, is_val))
     train, val = path_set(tb, trials.path_id[is_train]), path_set(vb, trials.path_id[is_val])
     dcfg = cfg.model.decomposed(cfg.seed)

@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> dict:
     plans = fit_risk.load_plans(folder)
     is_train, is_val, _ = fit_risk.split_trials(trials, plans, cfg.seed, cfg.model.val_fraction)
     names = cfg.feature_names
-    tb, vb = (fit_risk.trial_batch(trials.select(m), cfg.element_causes(), names, fit_risk.input_rows(names))
+    tb, vb = (fit_risk.trial_batch(trials.select(m), cfg.element_causes(), names, fit_risk.input_rows(names, cfg.scene_context()))
               for m in (is_train, is_val))
     res = curve_gains(path_set(tb, trials.path_id[is_train]), path_set(vb, trials.path_id[is_val]), names,
                       cfg.model.decomposed(cfg.seed))

@@ -67,7 +67,7 @@ from risk.features import FREE_WIDTH
 from risk.learned import LearnedRisk, fit_learned_risk, load_model
 from training import atomic
 from training import config as C
-from training.collect_trials import fly_paths, plan_paths, resolve, trial_seed
+from training.collect_trials import fly_paths, plan_paths, resolve, scene_context, trial_seed
 from training.evaluate import CALIBRATION_TOLERANCE
 from training.fit_risk import FitConfig, model_trials, split_trials, trial_batch
 from training.metrics import brier, ci_gap, ece, ece_null, per_path
@@ -167,13 +167,6 @@ def fly(scene: Path, plans: list[dict], trials: int, seed: int, workers: int, ph
     jobs = [(p["cells"], trial_seed(seed, p["path_id"], k)) for p in plans for k in range(trials)]
     recs = fly_paths(scene, jobs, workers, desc="transfer trials", physics=physics)
     return np.array([not r.success for r in recs]).reshape(len(plans), trials)
-
-
-def scene_context(scene: str | Path, physics: str | None = None) -> risk.FeatureContext:
-    """The FeatureContext of a scene file under the simulator overlay ``physics`` (the
-    overlay may change the UAV or cable radius, and so the grids the features read)."""
-    overlay = None if physics is None else resolve(str(physics))
-    return envs.Scene(envs.load_config(resolve(str(scene)), overlay=overlay)).feature_context
 
 
 def model_rows(names: tuple[str, ...], ctx: risk.FeatureContext):

@@ -25,11 +25,11 @@ from numba import njit, objmode, types
 from numba.typed import Dict, List
 
 from risk.grid import _segment_free, _triangle_free
-from risk.tether import _find_contact, tether_step
+from risk.tether import _find_contact, fixed_bend, tether_step, vertex_angle
 
 from ._core import CHECK_EVERY, _heap_pop, _sift_up, clock
 
-__all__ = ["exact_tether_dijkstra", "cost_to_go_bound", "least_contacts", "ACTIVE"]
+__all__ = ["exact_tether_dijkstra", "cost_to_go_bound", "least_contacts", "bend_row", "ACTIVE"]
 
 _TRIE_KEY = types.UniTuple(types.int64, 4)  # (parent node, contact coordinate codes)
 
@@ -143,7 +143,7 @@ def _interp(x, knots, nk):
 @njit(cache=True)
 def packed_cost(x, pk_cols, pk_ka, pk_na, pk_kb, pk_nb, pk_tab):
     """Sum of ``-log(1 - r)`` over packed curves and pairs at one state's feature values
-    ``x`` (7: the six features + the stop flag). Element p reads column ``pk_cols[p, 0]``
+    ``x`` (8: the six features, the stop flag, the tether bend). Element p reads column ``pk_cols[p, 0]``
     (and ``pk_cols[p, 1]`` for a pair; -1 for a curve); its hazard is linear (bilinear) on
     ``pk_tab[p]``, as ``risk.decomposed.KnotCurve`` and ``PairFunction`` compute it."""
     total = 0.0
@@ -163,9 +163,37 @@ def packed_cost(x, pk_cols, pk_ka, pk_na, pk_kb, pk_nb, pk_tab):
 
 
 @njit(cache=True)
-def _lazy_tether_cost(v, cellfeat, cells, last, flen, ncont, res, pk_cols, pk_ka, pk_na, pk_kb, pk_nb, pk_tab):
+def _cell_bend(cells, v, last, prev, ncont, fbend) -> float:
+    """Tether bend [rad] with the UAV at padded cell ``v`` for one contact sequence: its
+    fixed bend plus the last contact's angle towards the cell (``risk.tether``'s split,
+    as ``TautTether.bend`` computes it); 0 without a contact."""
+    if ncont == 0:
+        return 0.0
+    return fbend + vertex_angle(prev, last, cells[v])
+
+
+@njit(cache=True)
+def bend_row(cells, anchor, contacts) -> np.ndarray:
+    """(n,) tether bend [rad] at every cell of ``cells`` (n, ndim) for the contact sequence
+    ``contacts`` (k, ndim; in order from the anchor)."""
+    k = contacts.shape[0]
+    out = np.zeros(cells.shape[0])
+    if k == 0:
+        return out
+    fb = fixed_bend(anchor, contacts)
+    last = contacts[k - 1]
+    prev = anchor if k == 1 else contacts[k - 2]
+    for v in range(cells.shape[0]):
+        out[v] = _cell_bend(cells, v, last, prev, k, fb)
+    return out
+
+
+@njit(cache=True)
+def _lazy_tether_cost(v, cellfeat, cells, last, prev, flen, ncont, fbend, res, pk_cols, pk_ka, pk_na, pk_kb, pk_nb,
+                      pk_tab):
     """Packed elements' cost at padded cell ``v`` for one contact sequence: tether length
-    [m] = (fixed length + |cell - last fixed point|) * resolution, contacts = ``ncont``."""
+    [m] = (fixed length + |cell - last fixed point|) * resolution, contacts = ``ncont``,
+    bend [rad] = :func:`_cell_bend` (column 7)."""
     x = cellfeat[v].copy()
     d = 0.0
     for k in range(cells.shape[1]):
@@ -173,6 +201,7 @@ def _lazy_tether_cost(v, cellfeat, cells, last, flen, ncont, res, pk_cols, pk_ka
         d += e * e
     x[4] = (flen + np.sqrt(d)) * res
     x[5] = float(ncont)
+    x[7] = _cell_bend(cells, v, last, prev, ncont, fbend)
     return packed_cost(x, pk_cols, pk_ka, pk_na, pk_kb, pk_nb, pk_tab)
 
 
@@ -198,8 +227,8 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
 
     Elements packed into ``pk_*`` (learned curves and pairs over the tether, see
     :func:`packed_cost`) add their cost at (sid, v) lazily, the first time the search enters
-    v with contacts sid, from ``cellfeat`` (n, 7: distance, visibility, -, -, -, -, stop
-    flag per padded cell) and the sid's tether.
+    v with contacts sid, from ``cellfeat`` (n, 8: distance, visibility, -, -, -, -, stop
+    flag, - per padded cell) and the sid's tether (length, contacts, bend).
 
     A move that may change the contacts runs ``risk.tether.tether_step`` here, compiled;
     a contact sequence is interned in a trie keyed on its contacts' coordinates, and only a
@@ -223,6 +252,7 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
     jcost = List()
     conts = List()
     flen = List()
+    fbend = List()
     trie = Dict.empty(key_type=_TRIE_KEY, value_type=types.int64)
     node_sid = List()
     node_sid.append(-1)  # node 0: no contacts
@@ -235,6 +265,7 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
     ncont.append(m0)
     conts.append(conts0)
     flen.append(flen0)
+    fbend.append(fixed_bend(anchor, conts0))
     lazy = pk_cols.shape[0] > 0
     tlazy = List()
     tlazy.append(np.full(n if lazy else 0, np.nan))
@@ -342,6 +373,7 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
                         ncont.append(k)
                         conts.append(newc)
                         flen.append(nfl)
+                        fbend.append(fixed_bend(anchor, newc))
                     if swept:
                         _map_put(tr_k, tr_v, tk, nsid)
                         ntr += 1
@@ -361,8 +393,8 @@ def exact_tether_dijkstra(free, offsets, loc, act, occ3, cells, step, start, goa
             if lazy:
                 lz = r_lz[v]
                 if lz != lz:  # NaN: first entry into v with these contacts
-                    lz = _lazy_tether_cost(v, cellfeat, cells, last[nsid], flen[nsid], ncont[nsid], res,
-                                           pk_cols, pk_ka, pk_na, pk_kb, pk_nb, pk_tab)
+                    lz = _lazy_tether_cost(v, cellfeat, cells, last[nsid], prev[nsid], flen[nsid], ncont[nsid],
+                                           fbend[nsid], res, pk_cols, pk_ka, pk_na, pk_kb, pk_nb, pk_tab)
                     r_lz[v] = lz
                 nd += lz
             if r_jc.shape[0]:

@@ -7,10 +7,10 @@ element's own summary state (``key(state)``; for the taut tether its sequence of
 points): two partial paths merge only when their cell, last move and keys are equal, i.e.
 when every future r_k is the same for both. Dijkstra (here A* with a consistent
 lower bound, see ``_TetherSearch.traverse_bound``) over these labels is then exact for
-tether length and contacts as well.
+tether length, contacts and bend as well.
 
-Fast path: the paper's elements (built-in locale/action tables + the two built-in tether
-elements sharing one memoising ``risk.TautTether``), and any ``risk.JointFeatureElement``
+Fast path: the paper's elements (built-in locale/action tables + the built-in tether
+elements, length, contacts and bend, sharing one memoising ``risk.TautTether``), and any ``risk.JointFeatureElement``
 on that tether, run in the compiled loop of :mod:`planners._exact_core`. A joint element
 reads the whole feature row of a state, (cell, incoming move, move before it, tether):
 the label (cell, incoming move, contacts) still fixes it, so the search stays exact. Its
@@ -39,7 +39,7 @@ from risk.elements import move_turns
 
 from risk.decomposed import KnotCurve, PairFunction
 
-from ._exact_core import ACTIVE, cost_to_go_bound, exact_tether_dijkstra, least_contacts
+from ._exact_core import ACTIVE, bend_row, cost_to_go_bound, exact_tether_dijkstra, least_contacts
 from ._labels import label_search
 from ._problem import Deadline, Problem, check_time_limit
 from .errors import LabelLimitError, NoPathError
@@ -48,6 +48,12 @@ from .plan import Plan
 __all__ = ["ExactTetherPlanner", "exact_search"]
 
 EXACT_NOTE = "exact: labels merge only on equal (cell, last move, traverse summary keys)"
+
+_TETHER_COLUMNS = {"tether_length": 4, "tether_contacts": 5, "tether_bend": 7}
+"""Column of each tether feature in a joint element's and the packed elements' rows (the
+six features, the stop flag at 6, the bend at 7)."""
+_TETHER = {4, 5, 7}  # the columns that change with the contact sequence
+_WIDTH = 8  # the widest joint row: six features, stop flag, bend
 
 
 class ExactTetherPlanner:
@@ -107,7 +113,7 @@ def _fast_tether(prob: Problem):
     tethers = set()
     for e in prob.traverse:
         joint = type(e) is JointFeatureElement
-        if not joint and (type(e) is not TraverseFeatureElement or e.feature not in ("tether_length", "tether_contacts")):
+        if not joint and (type(e) is not TraverseFeatureElement or e.feature not in _TETHER_COLUMNS):
             return None
         tethers.add(id(e.ctx.tether))
     if len(tethers) != 1 or prob.n_pad >= 2_000_000:
@@ -174,11 +180,11 @@ def exact_search(prob: Problem, start, goal, *, max_labels: int, deadline: Deadl
 class _TetherSearch:
     """Python side of the compiled search: the cost rows of each new contact sequence.
 
-    Joint elements are split by the columns they read (``columns``; all six if they do not
-    say): those reading no tether column are tabulated once per task (``jstat``, per free
-    cell and motion class); those reading the tether but not the move join the per-sequence
-    traverse row (one value per cell); only those reading both get a per-sequence (cell,
-    motion class) row.
+    Joint elements are split by the columns they read (``columns``; all of their row if they
+    do not say): those reading no tether column (length 4, contacts 5, bend 7) are tabulated
+    once per task (``jstat``, per free cell and motion class); those reading the tether but
+    not the move join the per-sequence traverse row (one value per cell); only those reading
+    both get a per-sequence (cell, motion class) row.
     """
 
     def __init__(self, prob: Problem, tether):
@@ -190,13 +196,13 @@ class _TetherSearch:
         self.joint = [e for e in prob.traverse if type(e) is JointFeatureElement]
         self.traverse = [e for e in prob.traverse if type(e) is not JointFeatureElement]
         reads = {id(e): set(getattr(e, "columns", range(6))) for e in self.joint}
-        self._static = [e for e in self.joint if not reads[id(e)] & {4, 5}]
-        self._per_cell = [e for e in self.joint if reads[id(e)] & {4, 5} and not reads[id(e)] & {2, 3}]
-        self._per_move = [e for e in self.joint if reads[id(e)] & {4, 5} and reads[id(e)] & {2, 3}]
+        self._static = [e for e in self.joint if not reads[id(e)] & _TETHER]
+        self._per_cell = [e for e in self.joint if reads[id(e)] & _TETHER and not reads[id(e)] & {2, 3}]
+        self._per_move = [e for e in self.joint if reads[id(e)] & _TETHER and reads[id(e)] & {2, 3}]
         self._moves = {id(e): bool(reads[id(e)] & {2, 3}) for e in self.joint}
-        # an element reading the contacts' count but not the tether length costs the same for
-        # every contact sequence of that count: computed once per count
-        self._by_count = {id(e) for e in self.joint if 4 not in reads[id(e)]}
+        # an element reading the contacts' count but not the tether length or bend costs the
+        # same for every contact sequence of that count: computed once per count
+        self._by_count = {id(e) for e in self.joint if not reads[id(e)] & {4, 7}}
         self._by_count |= {id(e) for e in self.traverse if e.feature == "tether_contacts"}
         self._count_cache: dict[tuple[int, int], np.ndarray] = {}
         self._stop: dict[tuple, np.ndarray] = {}
@@ -213,12 +219,12 @@ class _TetherSearch:
         packed, goal = [], None
         for e in list(self.traverse):
             if type(e) is TraverseFeatureElement and type(e.curve) is KnotCurve:
-                col = 4 if e.feature == "tether_length" else 5
-                packed.append(((col, -1), e.curve.knots, e.curve.knots[:1], e.curve.hazards[:, None]))
+                packed.append(((_TETHER_COLUMNS[e.feature], -1), e.curve.knots, e.curve.knots[:1],
+                               e.curve.hazards[:, None]))
                 self.traverse.remove(e)
         for e in list(self._per_cell):
             f = e.fn
-            if type(f) is not PairFunction or not set(f.cols) <= {0, 1, 4, 5, 6}:
+            if type(f) is not PairFunction or not set(f.cols) <= {0, 1, 4, 5, 6, 7}:
                 continue
             if 6 in f.cols:  # reads the stop flag: one goal for every packed element
                 if e.goal is None or (goal is not None and tuple(e.goal) != goal):
@@ -238,7 +244,7 @@ class _TetherSearch:
             self.pk_ka[i, : len(ka)], self.pk_na[i] = ka, len(ka)
             self.pk_kb[i, : len(kb)], self.pk_nb[i] = kb, len(kb)
             self.pk_tab[i, : tab.shape[0], : tab.shape[1]] = tab
-        self.cellfeat = np.zeros((len(self.cells), 7))
+        self.cellfeat = np.zeros((len(self.cells), _WIDTH))
         if packed:
             ctx = (self.joint or self._bounded)[0].ctx
             self.cellfeat[:, 0] = self.prob.to_pad(np.asarray(ctx.distance, float))
@@ -274,24 +280,28 @@ class _TetherSearch:
         self._dist = self.prob.to_pad(np.asarray(ctx.distance, float))[self.free]
         self._vis = self.prob.to_pad(np.asarray(ctx.visibility, float))[self.free]
 
-    def _rows(self, moves: bool, length: np.ndarray | None, n_contacts: int) -> np.ndarray:
-        """(n_free, M or 1, 6) feature rows: every motion class, or the first only for an
-        element that ignores the move; tether columns from ``length`` [m per padded cell]
-        and ``n_contacts`` (0 when None: the element does not read them)."""
+    def _rows(self, moves: bool, length: np.ndarray | None, n_contacts: int,
+              bend: np.ndarray | None = None) -> np.ndarray:
+        """(n_free, M or 1, 8) feature rows: every motion class, or the first only for an
+        element that ignores the move; tether columns from ``length`` [m per padded cell],
+        ``n_contacts`` and ``bend`` [rad per padded cell] (0 when None: the element does not
+        read them); column 6, the stop flag, is 0 here (:meth:`_joint_cost` sets it)."""
         nf, m = len(self._idx), (len(self.motions) if moves else 1)
-        rows = np.empty((nf, m, 6))
+        rows = np.zeros((nf, m, _WIDTH))
         rows[:, :, 0] = self._dist[:, None]
         rows[:, :, 1] = self._vis[:, None]
         rows[:, :, 2] = self.motions[None, :m, 0]
         rows[:, :, 3] = self.motions[None, :m, 1]
         rows[:, :, 4] = 0.0 if length is None else length[self._idx, None]
         rows[:, :, 5] = float(n_contacts)
+        if bend is not None:
+            rows[:, :, 7] = bend[self._idx, None]
         return rows
 
     def _cost(self, e, rows: np.ndarray) -> np.ndarray:
-        """(n_free, M) cost of joint element ``e`` on ``rows`` (n_free, M or 1, 6)."""
+        """(n_free, M) cost of joint element ``e`` on ``rows`` (n_free, M or 1, 8)."""
         nf, m = rows.shape[:2]
-        cost = self._joint_cost(e, rows.reshape(-1, 6), self._idx, m).reshape(nf, m)
+        cost = self._joint_cost(e, rows.reshape(-1, _WIDTH), self._idx, m).reshape(nf, m)
         return np.broadcast_to(cost, (nf, len(self.motions)))
 
     def _static_table(self) -> np.ndarray:
@@ -320,13 +330,16 @@ class _TetherSearch:
         return stop
 
     def _joint_cost(self, e, flat: np.ndarray, idx: np.ndarray, m: int) -> np.ndarray:
-        """``-log(1 - r)`` of joint element ``e`` on (nf * m, 6) rows (+ the stop flag if it
-        reads one); ValueError naming the element and the state for r outside [0, 1)."""
+        """``-log(1 - r)`` of joint element ``e`` on (nf * m, 8) rows cut to the element's
+        width (6; 7 with the stop flag; 8 with the flag and the bend), the stop flag set from
+        its goal; ValueError naming the element and the state for r outside [0, 1)."""
         goal = getattr(e, "goal", None)  # a joint head that reads the stop flag (1 at the goal)
-        if goal is None:
-            r = e.state_risk(flat)
-        else:
-            r = e.state_risk(np.column_stack([flat, np.repeat(self._stop_flags(goal), m)]))
+        width = getattr(e, "width", 6 + (goal is not None))
+        x = flat[:, :width]
+        if goal is not None:
+            x = x.copy()
+            x[:, 6] = np.repeat(self._stop_flags(goal), m)
+        r = e.state_risk(x)
         bad = ~((r >= 0.0) & (r < 1.0))
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
@@ -345,10 +358,11 @@ class _TetherSearch:
             self._count_cache[key] = compute()
         return self._count_cache[key]
 
-    def _traverse_cost(self, e, length: np.ndarray, n_contacts: int) -> np.ndarray:
+    def _traverse_cost(self, e, length: np.ndarray, n_contacts: int, bend: np.ndarray) -> np.ndarray:
         """Per padded cell ``-log(1 - r)`` of a one-feature traverse element (0 off the free
         cells); ValueError naming the element and the state for r outside [0, 1)."""
-        x = length if e.feature == "tether_length" else np.full(len(self.cells), float(n_contacts))
+        x = {"tether_length": length, "tether_bend": bend}.get(e.feature)
+        x = np.full(len(self.cells), float(n_contacts)) if x is None else x
         r = np.broadcast_to(np.asarray(e.from_features(x), dtype=float), x.shape)
         bad = self.free & ~((r >= 0.0) & (r < 1.0))
         if bad.any():
@@ -369,22 +383,24 @@ class _TetherSearch:
         self.ids[cs] = len(self.ids)
         last = np.asarray(cs[-1], np.float64) if cs else self.anchor
         length = (fixed_length + np.linalg.norm(self.cells - last, axis=1)) * self.prob.grid.resolution
+        bend = bend_row(self.cells, self.anchor, np.ascontiguousarray(contacts, dtype=np.float64).reshape(
+            len(cs), self.cells.shape[1]))
         row = np.zeros(len(self.cells))
         for e in self.traverse:
-            row += self._counted(e, len(cs), lambda e=e: self._traverse_cost(e, length, len(cs)))
+            row += self._counted(e, len(cs), lambda e=e: self._traverse_cost(e, length, len(cs), bend))
         if self._per_cell:
             rows = None
             for e in self._per_cell:
                 def cost(e=e):
                     nonlocal rows
-                    rows = self._rows(False, length, len(cs)) if rows is None else rows
+                    rows = self._rows(False, length, len(cs), bend) if rows is None else rows
                     out = np.zeros(len(self.cells))
                     out[self._idx] = self._cost(e, rows)[:, 0]
                     return out
                 row += self._counted(e, len(cs), cost)
         jrow = np.zeros(0)
         if self._per_move:
-            rows = self._rows(True, length, len(cs))
+            rows = self._rows(True, length, len(cs), bend)
             jrow = np.ascontiguousarray(sum(self._cost(e, rows) for e in self._per_move).ravel())
         return row, jrow
 
@@ -403,8 +419,9 @@ class _TetherSearch:
     def traverse_bound(self) -> np.ndarray:
         """Per padded cell, a lower bound of the traverse elements' cost at that cell.
 
-        The taut tether is at least as long as the straight line anchor -> cell, and has at
-        least :meth:`least_contacts` contacts (1 at most cells the anchor cannot see). A
+        The taut tether is at least as long as the straight line anchor -> cell, has at
+        least :meth:`least_contacts` contacts (1 at most cells the anchor cannot see), and
+        bends at least 0. A
         one-feature element's risk is then at least: for an increasing logistic curve, the
         curve at that bound; for a curve with ``lower_bound(lo)`` (the least r over
         ``x >= lo``, e.g. a learned one), that value (otherwise no bound, 0). A packed pair
@@ -417,7 +434,7 @@ class _TetherSearch:
         out = np.zeros(len(self.cells))
         for e in self._bounded:  # a joint element adds cost >= 0: no bound from it, 0
             c = e.curve
-            x = d if e.feature == "tether_length" else cmin
+            x = {"tether_length": d, "tether_contacts": cmin}.get(e.feature, np.zeros(len(self.cells)))
             if callable(getattr(c, "lower_bound", None)):  # e.g. a learned risk.decomposed.KnotCurve
                 r = np.clip(np.asarray(c.lower_bound(x), dtype=float), 0.0, 1.0 - 1e-12)
             elif isinstance(c, LogisticCurve) and c.width > 0:
@@ -425,7 +442,7 @@ class _TetherSearch:
             else:
                 continue
             out += np.where(self.free, -np.log1p(-r), 0.0)
-        lows = {4: d, 5: cmin}  # the columns known only from below
+        lows = {4: d, 5: cmin, 7: np.zeros(len(self.cells))}  # the columns known only from below
         idx = self._idx
         for p in range(len(self.pk_cols)):
             a, b = self.pk_cols[p]

@@ -39,8 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .elements import JointFeatureElement, StopElement, paper_elements
-from .features import EXTRA_FEATURES, FEATURE_NAMES, FREE_WIDTH, STOP, FeatureContext, feature_rows
+from .elements import JointFeatureElement, StopElement, TraverseFeatureElement, paper_elements
+from .features import EXTRA_FEATURES, FEATURE_NAMES, FREE_WIDTH, STOP, TETHER_BEND, FeatureContext, feature_rows
 
 __all__ = ["PAIR_SEP", "pair_name", "split_pair", "make_knots", "interp_weights", "purify", "DecomposedRisk",
            "check_pairs", "KIND"]
@@ -465,14 +465,14 @@ class DecomposedRisk:
 
     def pair_columns(self, name: str) -> tuple[int, int]:
         """Columns of pair ``name`` in a joint element's rows (:data:`FEATURE_NAMES`, then
-        ``stop`` at column 6)."""
-        return tuple(FEATURE_NAMES.index(n) if n in FEATURE_NAMES else len(FEATURE_NAMES)
-                     for n in split_pair(name))
+        ``stop`` at column 6 and ``tether_bend`` at column 7)."""
+        extra = {STOP: len(FEATURE_NAMES), TETHER_BEND: len(FEATURE_NAMES) + 1}
+        return tuple(FEATURE_NAMES.index(n) if n in FEATURE_NAMES else extra[n] for n in split_pair(name))
 
     def pair_fn(self, name: str, width: int):
         """``rows -> r`` of pair element ``name`` (mean model) for (n, width) rows in the
-        columns of :data:`FEATURE_NAMES` (+ ``stop`` at column 6): what a
-        :class:`risk.JointFeatureElement` calls."""
+        columns of :data:`FEATURE_NAMES` (+ ``stop`` at column 6, ``tether_bend`` at 7):
+        what a :class:`risk.JointFeatureElement` calls."""
         mean = self.mean()
         p = mean._pairs[mean.pair_names.index(name)]
         cols = self.pair_columns(name)
@@ -497,9 +497,10 @@ class DecomposedRisk:
     def elements(self, ctx: FeatureContext, goal=None, kappa: float = 0.0) -> list:
         """Risk elements of the mean model (``kappa`` > 0: of :meth:`pessimistic`), accepted
         by every planner, in the order of :attr:`element_names`: the paper's elements with
-        the learned curves, the stop element (needs ``goal``), and a
-        :class:`risk.JointFeatureElement` per pair, named ``"j:k"``, reading only its two
-        columns."""
+        the learned curves, the stop element (needs ``goal``), the tether-bend element (a
+        :class:`risk.TraverseFeatureElement`), and a :class:`risk.JointFeatureElement` per
+        pair, named ``"j:k"``, reading only its two columns (rows of 8 columns, the stop
+        flag and the bend last, when the model has a bend curve)."""
         if check_kappa(kappa) > 0.0 and self.members > 1:
             return self.pessimistic(kappa).elements(ctx, goal)
         names = self.feature_names
@@ -513,12 +514,15 @@ class DecomposedRisk:
         for n in names:
             if n == STOP:
                 els.append(StopElement(ctx, goal, mean.curve(n)))
+            elif n == TETHER_BEND:
+                els.append(TraverseFeatureElement(n, ctx, mean.curve(n)))
             else:
                 els.extend(paper_elements(ctx, curves={n: mean.curve(n)}, names=(n,)))
-        width = len(FEATURE_NAMES) + (STOP in names)
+        bend = TETHER_BEND in names
+        width = len(FEATURE_NAMES) + 2 if bend else len(FEATURE_NAMES) + (STOP in names)
         for n in mean.pair_names:
-            els.append(JointFeatureElement(ctx, mean.pair_fn(n, width), name=n,
-                                           goal=goal if STOP in names else None, columns=mean.pair_columns(n)))
+            els.append(JointFeatureElement(ctx, mean.pair_fn(n, width), name=n, goal=goal if STOP in names else None,
+                                           columns=mean.pair_columns(n), bend=bend))
         return els
 
     # -- persistence ------------------------------------------------------------------------

@@ -23,7 +23,7 @@ fast forms planners use:
 interaction, e.g. of the tether's contact with how the UAV moves); it is a traverse
 element with the incremental form, plus ``state_risk(rows)`` on feature rows. With a goal
 its rows may also hold the stop flag (``risk.features.STOP``: 1 at the goal, where the
-UAV stops and hovers). :class:`StopElement` is the element of that flag alone: a locale
+UAV stops and hovers), and with ``bend`` the taut tether's bend (``risk.features.TETHER_BEND``). :class:`StopElement` is the element of that flag alone: a locale
 element of the task, since it reads s_i and the goal.
 """
 
@@ -36,7 +36,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from .curves import DEFAULT_CURVES, LogisticCurve
-from .features import FEATURE_NAMES, STOP, FeatureContext, path_features, state_features, turn_angle
+from .features import FEATURE_NAMES, STOP, TETHER_BEND, FeatureContext, path_features, state_features, turn_angle
 from .tether import TetherState
 
 __all__ = [
@@ -98,23 +98,29 @@ class FeatureElement:
     Parameters
     ----------
     feature : str
-        One of :data:`risk.features.FEATURE_NAMES`.
+        One of :data:`risk.features.FEATURE_NAMES` (a traverse element: also
+        ``"tether_bend"``, :data:`risk.features.TETHER_BEND`).
     ctx : FeatureContext
         Grid, camera and tether anchor of the scene.
     curve : callable, optional
         Feature -> risk map (vectorised over numpy arrays); default from
-        :data:`risk.curves.DEFAULT_CURVES`.
+        :data:`risk.curves.DEFAULT_CURVES` (the paper's six only: a ``tether_bend``
+        element needs its curve).
     name : str, optional
         Defaults to the feature name.
     """
 
     category: str = ""
+    _extra: tuple[str, ...] = ()  # features beyond the paper's six this kind accepts
 
     def __init__(self, feature: str, ctx: FeatureContext, curve=None, name: str | None = None):
-        if feature not in FEATURE_NAMES:
-            raise ValueError(f"unknown feature {feature!r}; known: {FEATURE_NAMES}")
+        known = FEATURE_NAMES + self._extra
+        if feature not in known:
+            raise ValueError(f"unknown feature {feature!r} for {type(self).__name__}; known: {known}")
+        if curve is None and feature not in DEFAULT_CURVES:
+            raise ValueError(f"{type(self).__name__} {feature!r} has no default curve; pass curve=")
         self.feature = feature
-        self.column = FEATURE_NAMES.index(feature)
+        self.column = FEATURE_NAMES.index(feature) if feature in FEATURE_NAMES else None
         self.ctx = ctx
         self.curve = curve if curve is not None else DEFAULT_CURVES[feature]
         self.name = name or feature
@@ -194,9 +200,16 @@ class ActionFeatureElement(FeatureElement):
 
 
 class TraverseFeatureElement(FeatureElement):
-    """Traverse-dependent: taut tether length [m] or number of tether contacts."""
+    """Traverse-dependent: taut tether length [m], number of tether contacts, or (beyond the
+    paper) the tether's bend at its contacts [rad] (:meth:`risk.tether.TautTether.bend`)."""
 
     category = "traverse"
+    _extra = (TETHER_BEND,)
+
+    def _history_features(self, h: np.ndarray) -> float:
+        if self.feature != TETHER_BEND:
+            return super()._history_features(h)
+        return self.ctx.tether.bend(self.ctx.tether.run(self.ctx.grid.check_path(h, r_c=np.inf))[-1])
 
     def initial(self, cell) -> TetherState:
         return self.ctx.tether.start(cell)
@@ -207,6 +220,8 @@ class TraverseFeatureElement(FeatureElement):
     def value(self, state: TetherState) -> float:
         if self.feature == "tether_length":
             x = self.ctx.tether.length_m(state)
+        elif self.feature == TETHER_BEND:
+            x = self.ctx.tether.bend(state)
         else:
             x = float(state.n_contacts)
         return float(self.from_features(x))
@@ -275,7 +290,9 @@ class JointFeatureElement:
     ``f(s_i)`` is the (6,) row of :func:`risk.features.state_features` (columns
     :data:`~risk.features.FEATURE_NAMES`: distance [m], visibility, action length [m],
     turn [rad], tether length [m], tether contacts), and with ``goal`` one more column, the
-    stop flag (1.0 when s_i is the goal; see :class:`StopElement`). A product of one-feature
+    stop flag (1.0 when s_i is the goal; see :class:`StopElement`). With ``bend`` the rows
+    have 8 columns: the six, the stop flag (0.0 everywhere without a goal) and the taut
+    tether's bend [rad] (:meth:`risk.tether.TautTether.bend`). A product of one-feature
     elements cannot say that a contact is safe in a gentle straight move and not in a turn;
     this element can. It reads the tether, so its category is traverse; its summary state is
     the last three cells and the tether (:class:`JointState`), and its merge key the
@@ -285,7 +302,8 @@ class JointFeatureElement:
     ----------
     ctx : FeatureContext
     fn : callable
-        (n, K) float array of feature rows -> (n,) risks in [0, 1); K = 6, or 7 with ``goal``.
+        (n, K) float array of feature rows -> (n,) risks in [0, 1); K = 6, or 7 with
+        ``goal``, or 8 with ``bend``.
     name : str, default "interaction"
     goal : sequence of int, optional
         The task's goal: the rows then end with the stop flag.
@@ -293,28 +311,33 @@ class JointFeatureElement:
         The columns of the rows ``fn`` reads (default: all). A planner may then tabulate the
         element over fewer arguments (a pair of locale features does not change with the
         tether or the move); ``fn`` must not depend on the other columns.
+    bend : bool, default False
+        Rows end with the stop flag and the tether's bend (K = 8).
     """
 
     category = "traverse"
 
-    def __init__(self, ctx: FeatureContext, fn, name: str = "interaction", goal=None, columns=None):
+    def __init__(self, ctx: FeatureContext, fn, name: str = "interaction", goal=None, columns=None,
+                 bend: bool = False):
         if not callable(fn):
             raise ValueError(f"JointFeatureElement {name!r}: fn must be callable, got {type(fn).__name__}")
         self.ctx, self.fn, self.name = ctx, fn, name
         self.goal = None if goal is None else tuple(int(v) for v in ctx.grid.check_path(np.asarray([goal]),
                                                                                          r_c=np.inf)[0])
-        self.width = len(FEATURE_NAMES) + (self.goal is not None)
+        self.bend = bool(bend)
+        self.width = len(FEATURE_NAMES) + 2 if self.bend else len(FEATURE_NAMES) + (self.goal is not None)
         cols = tuple(range(self.width)) if columns is None else tuple(sorted({int(c) for c in columns}))
         if not cols or cols[0] < 0 or cols[-1] >= self.width:
             raise ValueError(f"JointFeatureElement {name!r}: columns must lie in 0..{self.width - 1}, got {columns!r}")
         self.columns = cols
 
     def __repr__(self) -> str:
-        return f"JointFeatureElement({self.name!r})" if self.goal is None else \
-            f"JointFeatureElement({self.name!r}, goal={self.goal})"
+        goal = "" if self.goal is None else f", goal={self.goal}"
+        return f"JointFeatureElement({self.name!r}{goal}{', bend=True' if self.bend else ''})"
 
     def state_risk(self, rows) -> np.ndarray:
-        """Risks of (n, K) feature rows (K = 6, or 7 with the stop flag last), shape (n,)."""
+        """Risks of (n, K) feature rows (K = 6; 7 with the stop flag last; 8 with ``bend``:
+        the stop flag, then the bend), shape (n,)."""
         x = np.asarray(rows, dtype=float)
         if x.ndim != 2 or x.shape[1] != self.width:
             raise ValueError(f"{self.name!r}: feature rows must have shape (n, {self.width}), got {x.shape}")
@@ -323,14 +346,18 @@ class JointFeatureElement:
             raise ValueError(f"{self.name!r}: fn returned shape {r.shape} for {len(x)} rows")
         return r
 
-    def _row(self, six: np.ndarray, cell) -> np.ndarray:
-        if self.goal is None:
+    def _row(self, six: np.ndarray, cell, tether: TetherState | None = None) -> np.ndarray:
+        if self.goal is None and not self.bend:
             return six
-        return np.append(six, 1.0 if tuple(int(v) for v in cell) == self.goal else 0.0)
+        stop = 1.0 if self.goal is not None and tuple(int(v) for v in cell) == self.goal else 0.0
+        if not self.bend:
+            return np.append(six, stop)
+        return np.append(six, [stop, self.ctx.tether.bend(tether)])
 
     def __call__(self, history) -> float:
         h = check_history(history, self.ctx.grid.ndim)
-        return float(self.state_risk(self._row(path_features(self.ctx, h)[-1], h[-1])[None])[0])
+        tether = self.ctx.tether.run(self.ctx.grid.check_path(h, r_c=np.inf))[-1] if self.bend else None
+        return float(self.state_risk(self._row(path_features(self.ctx, h)[-1], h[-1], tether)[None])[0])
 
     def initial(self, cell) -> JointState:
         c = tuple(int(v) for v in cell)
@@ -342,7 +369,7 @@ class JointFeatureElement:
 
     def value(self, state: JointState) -> float:
         six = state_features(self.ctx, state.recent, state.tether)
-        return float(self.state_risk(self._row(six, state.recent[-1])[None])[0])
+        return float(self.state_risk(self._row(six, state.recent[-1], state.tether)[None])[0])
 
     @staticmethod
     def key(state: JointState):

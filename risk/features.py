@@ -23,7 +23,7 @@ tether_length      m         traverse   taut tether length anchor -> contacts ->
 tether_contacts    count     traverse   number of contact points of the taut tether at s_i.
 =================  ========  =========  =====================================================
 
-Beyond the paper's six, two more features (:data:`EXTRA_FEATURES`), not in ``FEATURE_NAMES``
+Beyond the paper's six, three more features (:data:`EXTRA_FEATURES`), not in ``FEATURE_NAMES``
 (the trial records keep the paper's six; :func:`feature_rows` appends them from the cells):
 
 * ``stop`` (flag, locale given the goal): 1 at the path's last state, 0 elsewhere. The
@@ -33,6 +33,15 @@ Beyond the paper's six, two more features (:data:`EXTRA_FEATURES`), not in ``FEA
   element of the task (:class:`risk.StopElement`).
 * ``free_width`` [m] (locale): :func:`free_width_field` (``FeatureContext.free_width``,
   :func:`free_width_column`), the narrowest free width through a cell.
+* ``tether_bend`` [rad] (traverse): :func:`tether_bend_column`, the taut tether's total
+  bend at its contacts (:meth:`risk.tether.TautTether.bend`: the sum over the contacts of
+  the angle between the segment arriving and the segment leaving; 0 without a contact).
+  The contact count says how many edges the cable touches, the bend how far it wraps them.
+  Physically the wrap is what matters: the friction a cable meets over an edge grows with
+  the wrap angle (the capstan relation, tension ratio exp(mu * bend)), and a cable bent
+  over an edge points the tether-angle localisation away from the UAV (docs/simulator.md).
+  In the staircase a long cable is nearly always a bent one, so a model without the bend
+  lends its risk to the length, and that does not transfer (docs/learned-risk.md).
 
 The locale features and the planners' viability use ``FeatureContext.grid``, the
 configuration space of the UAV (obstacles grown by its radius). The taut tether wraps
@@ -63,7 +72,9 @@ __all__ = [
     "free_width_column",
     "STOP",
     "FREE_WIDTH",
+    "TETHER_BEND",
     "EXTRA_FEATURES",
+    "tether_bend_column",
     "stop_column",
     "feature_rows",
     "action_length",
@@ -207,9 +218,22 @@ def free_width_column(ctx: FeatureContext, path) -> np.ndarray:
     return ctx.free_width[tuple(p.T)]
 
 
+def tether_bend_column(ctx: FeatureContext, path) -> np.ndarray:
+    """(n+1,) taut-tether bend [rad] (:meth:`risk.tether.TautTether.bend`) at each state of
+    ``path``, the tether followed along the whole path from its start (``ctx.tether``).
+
+    Raises ValueError (from :meth:`OccupancyGrid.check_path`) naming an occupied, out-of-grid
+    or repeated state.
+    """
+    p = ctx.grid.check_path(path, r_c=np.inf)
+    t = ctx.tether
+    return np.array([t.bend(s) for s in t.run(p)])
+
+
 STOP = "stop"
 FREE_WIDTH = "free_width"
-EXTRA_FEATURES: tuple[str, ...] = (STOP, FREE_WIDTH)
+TETHER_BEND = "tether_bend"
+EXTRA_FEATURES: tuple[str, ...] = (STOP, FREE_WIDTH, TETHER_BEND)
 """Features beyond the paper's six that :func:`feature_rows` computes (module docstring)."""
 
 
@@ -230,16 +254,19 @@ def feature_rows(ctx: FeatureContext | None, path, names, features=None) -> np.n
 
     ``features``: the path's (n+1, 6) paper features if already known (a trial record's),
     else computed with :func:`path_features`. ``ctx`` may be None when ``features`` are given
-    and no column needs the scene (``free_width`` does); the path is then not checked.
+    and no column needs the scene (``free_width`` and ``tether_bend`` do); the path is then not
+    checked.
     Raises ValueError naming an unknown feature, a missing ``ctx``, or (from
     :meth:`OccupancyGrid.check_path`) an occupied, out-of-grid or repeated state.
     """
     unknown = [n for n in names if n not in FEATURE_NAMES and n not in EXTRA_FEATURES]
     if unknown:
         raise ValueError(f"unknown features {unknown}; known: {FEATURE_NAMES + EXTRA_FEATURES}")
-    if ctx is None and (features is None or FREE_WIDTH in names):
+    scene = [n for n in names if n in (FREE_WIDTH, TETHER_BEND)]
+    if ctx is None and (features is None or scene):
         raise ValueError(f"feature_rows of {list(names)} needs the scene's FeatureContext (ctx) "
-                         + ("for the free width" if features is not None else "to compute the paper features"))
+                         + ("for the " + " and the ".join(n.replace("_", " ") for n in scene) if features is not None
+                            else "to compute the paper features"))
     p = np.asarray(path) if ctx is None else ctx.grid.check_path(path, r_c=np.inf)
     if p.ndim != 2:
         raise ValueError(f"path must be an (n+1, dim) array of states, got shape {p.shape}")
@@ -252,6 +279,8 @@ def feature_rows(ctx: FeatureContext | None, path, names, features=None) -> np.n
             cols.append(stop_column(p))
         elif n == FREE_WIDTH:
             cols.append(ctx.free_width[tuple(p.T)])
+        elif n == TETHER_BEND:
+            cols.append(tether_bend_column(ctx, p))
         else:
             cols.append(six[:, FEATURE_NAMES.index(n)])
     return np.column_stack(cols) if cols else np.zeros((len(p), 0))

@@ -9,7 +9,7 @@ import numpy as np
 
 from .core import check_table, path_risk, state_risk
 from .elements import FeatureElement, JointFeatureElement, check_element, check_history
-from .features import path_features
+from .features import path_features, tether_bend_column
 
 __all__ = ["risk_table", "RiskReport", "risk_report"]
 
@@ -41,13 +41,21 @@ def risk_table(path, elements: Sequence) -> np.ndarray:
             feats[id(ctx)] = path_features(ctx, p)
         return feats[id(ctx)]
 
+    bends: dict[int, np.ndarray] = {}
+
+    def bend(ctx) -> np.ndarray:
+        if id(ctx) not in bends:
+            bends[id(ctx)] = tether_bend_column(ctx, p)
+        return bends[id(ctx)]
+
     for k, e in enumerate(elements):
-        if isinstance(e, FeatureElement):
-            table[:, k] = e.from_features(features(e.ctx)[:, e.column])
+        if isinstance(e, FeatureElement):  # one of the six, or (column None) the tether's bend
+            table[:, k] = e.from_features(features(e.ctx)[:, e.column] if e.column is not None else bend(e.ctx))
         elif type(e) is JointFeatureElement:  # exactly: a subclass may change what a state's value is
             rows = features(e.ctx)
-            if e.goal is not None:  # the stop flag, as the element's own row adds it
-                rows = np.column_stack([rows, np.all(p == np.asarray(e.goal), axis=1).astype(float)])
+            if e.goal is not None or e.bend:  # the stop flag (and the bend), as the element's own row adds them
+                stop = np.all(p == np.asarray(e.goal), axis=1).astype(float) if e.goal is not None else np.zeros(len(p))
+                rows = np.column_stack([rows, stop, bend(e.ctx)] if e.bend else [rows, stop])
             table[:, k] = e.state_risk(rows)
         else:
             for i in range(len(p)):

@@ -36,7 +36,7 @@ from numba import njit
 
 from .grid import OccupancyGrid, _segment_free, _triangle_free
 
-__all__ = ["TetherState", "TautTether", "tether_step"]
+__all__ = ["TetherState", "TautTether", "tether_step", "fixed_bend", "vertex_angle"]
 
 
 @dataclass(frozen=True)
@@ -152,14 +152,18 @@ class TautTether:
         """Total bend [rad] of the taut tether at its contacts: the sum over the contacts of
         the angle between the segment arriving at the contact and the segment leaving it
         (0 with no contact; a tether wrapped a quarter turn around one corner bends pi/2).
-        How far the cable wraps the edges, as opposed to how many edges it touches."""
-        seg = np.diff(self.polyline(state), axis=0)
-        norm = np.linalg.norm(seg, axis=1)
-        seg, norm = seg[norm > 1e-12], norm[norm > 1e-12]  # a UAV sitting on its last contact
-        if len(seg) < 2:
+        How far the cable wraps the edges, as opposed to how many edges it touches.
+
+        Computed as :func:`fixed_bend` of the contacts plus :func:`vertex_angle` at the last
+        contact towards the UAV, the split the exact planner uses per contact sequence and
+        cell (so both see the same value). A vertex with a zero-length side bends 0."""
+        m = len(state.contacts)
+        if m == 0:
             return 0.0
-        cos = np.einsum("ij,ij->i", seg[1:], seg[:-1]) / (norm[1:] * norm[:-1])
-        return float(np.arccos(np.clip(cos, -1.0, 1.0)).sum())
+        cont = np.array(state.contacts, dtype=np.float64).reshape(m, self.grid.ndim)
+        prev = self._anchor if m == 1 else cont[m - 2]
+        return float(fixed_bend(self._anchor, cont)
+                     + vertex_angle(prev, cont[m - 1], np.asarray(state.position, np.float64)))
 
     def polyline(self, state: TetherState) -> np.ndarray:
         """(m + 2, ndim) array of cell coordinates: anchor, contacts, UAV."""
@@ -174,6 +178,34 @@ class TautTether:
 def _norm(v) -> float:
     """sqrt(v . v) through BLAS, as numpy.linalg.norm computes it (bit-identical lengths)."""
     return np.sqrt(np.dot(v, v))
+
+
+@njit(cache=True)
+def vertex_angle(a, b, c) -> float:
+    """Angle [rad, in [0, pi]] the polyline a -> b -> c turns at b: between b - a and c - b
+    (0 when either side has zero length)."""
+    u = b - a
+    v = c - b
+    nu = _norm(u)
+    nv = _norm(v)
+    if nu <= 1e-12 or nv <= 1e-12:
+        return 0.0
+    cos = np.dot(u, v) / (nu * nv)
+    return float(np.arccos(min(1.0, max(-1.0, cos))))
+
+
+@njit(cache=True)
+def fixed_bend(anchor, contacts) -> float:
+    """Bend [rad] of the tether at every contact but the last: sum of :func:`vertex_angle`
+    at ``contacts[j]`` (j < m - 1) between its neighbours (the anchor before the first).
+    What a contact sequence bends whatever the UAV's position; ``TautTether.bend`` adds the
+    last contact's angle towards the UAV."""
+    m = contacts.shape[0]
+    total = 0.0
+    for j in range(m - 1):
+        a = anchor if j == 0 else contacts[j - 1]
+        total += vertex_angle(a, contacts[j], contacts[j + 1])
+    return total
 
 
 @njit(cache=True)

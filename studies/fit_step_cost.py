@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> dict:
     trials, _ = load_trials(folder)
     is_train, _, _ = split_trials(trials, load_plans(folder), cfg.seed, cfg.model.val_fraction)
     names = cfg.feature_names
-    ps = path_set(trial_batch(trials.select(is_train), cfg.element_causes(), names, input_rows(names)),
+    ps = path_set(trial_batch(trials.select(is_train), cfg.element_causes(), names, input_rows(names, cfg.scene_context())),
                   trials.path_id[is_train])
     model = load_model(resolve(a.model))
     spec = _spec(names, ps, [(names.index(p), names.index(q)) for p, q in model.pairs], cfg.model.decomposed(cfg.seed))

@@ -44,7 +44,8 @@ def _unpacked(elements):
         if isinstance(getattr(e, "curve", None), KnotCurve) and e.category == "traverse":
             e = type(e)(e.feature, e.ctx, curve=_Opaque(e.curve), name=e.name)
         elif isinstance(getattr(e, "fn", None), PairFunction):
-            e = risk.JointFeatureElement(e.ctx, _Opaque(e.fn), name=e.name, goal=e.goal, columns=e.columns)
+            e = risk.JointFeatureElement(e.ctx, _Opaque(e.fn), name=e.name, goal=e.goal, columns=e.columns,
+                                         bend=e.bend)
         out.append(e)
     return out
 
@@ -78,10 +79,18 @@ def test_exact_search_on_learned_tether_pairs_is_the_brute_force_minimum():
     """Curves and pairs that read the tether length and contacts (packed, evaluated in the
     compiled search): the exact planner's risk is the brute-force minimum, and equals the
     plan of the same elements left to Python."""
-    rng = np.random.default_rng(11)
-    seen_wraps = 0
-    for trial in range(8):
-        m = tether_model(seed=trial)
+    seen_wraps = sum(int(risk.path_features(ctx, plan.path)[:, 5].max() > 0 or "1 distinct" not in plan.note)
+                     for ctx, plan in exact_against_brute_force(tether_model, seed=11, instances=8))
+    assert seen_wraps, "no instance made the tether wrap: the test checks nothing about contacts"
+
+
+def exact_against_brute_force(make_model, seed: int, instances: int):
+    """On random 4 x 4 grids, the exact plan on ``make_model(seed=i)``'s elements is the
+    brute-force minimum and equals the plan of the same elements left to Python; yields
+    (ctx, plan) of each instance with a path, for the caller's check that it tested something."""
+    rng = np.random.default_rng(seed)
+    for trial in range(instances):
+        m = make_model(seed=trial)
         occ = rng.random((4, 4)) < 0.3
         occ[0, 0] = occ[3, 3] = False
         grid = risk.OccupancyGrid(occ)
@@ -95,25 +104,31 @@ def test_exact_search_on_learned_tether_pairs_is_the_brute_force_minimum():
         assert plan.risk == pytest.approx(best, abs=1e-12)
         slow = ExactTetherPlanner(grid, _unpacked(els), 4).plan((0, 0), (3, 3))
         assert slow.risk == pytest.approx(plan.risk, abs=1e-12)
-        seen_wraps += int(risk.path_features(ctx, plan.path)[:, 5].max() > 0 or "1 distinct" not in plan.note)
-    assert seen_wraps, "no instance made the tether wrap: the test checks nothing about contacts"
+        yield ctx, plan
 
 
-def test_packed_and_python_rows_agree_in_3d_with_many_contact_sequences():
-    """A 3D scene with pillars: the packed search and the Python-row search find the same
-    risk, and the search met several contact sequences."""
+def pillar_plans(model):
+    """(grid, elements, plan) of ``model`` in a 3D scene with pillars, (0, 0, 0) to (6, 6, 0),
+    26-connected, after checking that the packed search and the Python-row search (the same
+    elements, unpackable) find the same risk."""
     occ = np.zeros((7, 7, 3), bool)
     occ[2, 1:6, :2] = True
     occ[4, 0:4, :] = True
     occ[4, 5:7, 1:] = True
     grid = risk.OccupancyGrid(occ)
     ctx = risk.FeatureContext(grid, anchor=(0.0, 0.0, 0.0))
-    m = tether_model(seed=3, scale=0.05)
-    els = m.elements(ctx, goal=(6, 6, 0))
+    els = model.elements(ctx, goal=(6, 6, 0))
     fast = ExactTetherPlanner(grid, els, 26).plan((0, 0, 0), (6, 6, 0))
     slow = ExactTetherPlanner(grid, _unpacked(els), 26).plan((0, 0, 0), (6, 6, 0))
     check_plan(fast, grid, els, (0, 0, 0), (6, 6, 0))
     assert fast.risk == pytest.approx(slow.risk, abs=1e-12)
+    return grid, els, fast
+
+
+def test_packed_and_python_rows_agree_in_3d_with_many_contact_sequences():
+    """A 3D scene with pillars: the packed search and the Python-row search find the same
+    risk, and the search met several contact sequences."""
+    grid, els, fast = pillar_plans(tether_model(seed=3, scale=0.05))
     assert int(fast.note.rsplit("; ", 1)[1].split()[0]) > 1
     # the first search packed every learned element, the second none of the tether ones
     from planners._problem import Problem

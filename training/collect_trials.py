@@ -49,7 +49,8 @@ from training.shards import (
     write_shard,
 )
 
-__all__ = ["CollectConfig", "CollectionLockedError", "check_scene", "plan_paths", "collect", "collect_into",
+__all__ = ["CollectConfig", "CollectionLockedError", "check_scene", "scene_context", "plan_paths", "collect",
+           "collect_into",
            "hold_folder", "fly_paths", "trial_seed", "main", "LOCK_FILE"]
 
 LOCK_FILE = ".collect.lock"
@@ -159,6 +160,16 @@ def resolve(path: str | Path) -> Path:
     from envs.config import resolve_config
 
     return resolve_config(path).absolute()  # absolute: workers (on other nodes too) get the same file
+
+
+def scene_context(scene: str | Path, physics: str | None = None):
+    """The :class:`risk.FeatureContext` of a scene file under the simulator overlay
+    ``physics`` (the overlay may change the UAV or cable radius, and so the grids the
+    features read)."""
+    import envs
+
+    overlay = None if physics is None else resolve(str(physics))
+    return envs.Scene(envs.load_config(resolve(str(scene)), overlay=overlay)).feature_context
 
 
 def plan_paths(cfg: CollectConfig) -> list[dict]:

@@ -15,6 +15,9 @@ from training import atomic  # noqa: E402
 
 __all__ = ["reliability", "curves", "viewpoints", "eval_paths", "eval_failures", "eval_state_hazards", "learning_curve", "loss_curves"]
 
+# units of the axes: the paper's six, and the extra features (risk.features.EXTRA_FEATURES)
+_UNITS = {**risk.FEATURE_UNITS, "stop": "flag", "free_width": "m", "tether_bend": "rad"}
+
 
 def _save(fig, path: Path) -> None:
     """Save and close ``fig`` atomically (``.<stem>.tmp.png``, then renamed); a failed write
@@ -87,7 +90,7 @@ def curves(path: Path, model, batch) -> None:
         ax2 = ax.twinx()
         ax2.hist(f[:, k], bins=30, color="grey", alpha=0.25)
         ax2.set_yticks([])
-        ax.set_xlabel(f"{name} [{risk.FEATURE_UNITS.get(name, '1')}]")
+        ax.set_xlabel(f"{name} [{_UNITS.get(name, '1')}]")
         ax.set_ylabel("r_k")
         ax.set_zorder(ax2.get_zorder() + 1)
         ax.patch.set_visible(False)
@@ -101,8 +104,8 @@ def curves(path: Path, model, batch) -> None:
         ax.imshow(np.where(support, np.nan, 0.0).T, origin="lower", aspect="auto", cmap="Greys", alpha=0.25)
         ax.set_xticks(range(len(ka)), [f"{v:.2g}" for v in ka], fontsize=6, rotation=90)
         ax.set_yticks(range(len(kb)), [f"{v:.2g}" for v in kb], fontsize=6)
-        ax.set_xlabel(f"{a} [{risk.FEATURE_UNITS.get(a, '1')}]")
-        ax.set_ylabel(f"{b} [{risk.FEATURE_UNITS.get(b, '1')}]")
+        ax.set_xlabel(f"{a} [{_UNITS.get(a, '1')}]")
+        ax.set_ylabel(f"{b} [{_UNITS.get(b, '1')}]")
         ax.set_title(f"pair {name}: r", fontsize=9)
         fig.colorbar(im, ax=ax, fraction=0.05)
     fig.suptitle("Learned risk elements (grey: feature distribution of training states; pairs after "
@@ -111,8 +114,9 @@ def curves(path: Path, model, batch) -> None:
     _save(fig, path)
 
 
-def viewpoints(out_dir: Path, model, trials, plans: dict) -> None:
-    """Table I-style reports (learned r_k) of the viewpoint paths, and where trials failed."""
+def viewpoints(out_dir: Path, model, trials, plans: dict, ctx=None) -> None:
+    """Table I-style reports (learned r_k) of the viewpoint paths, and where trials failed
+    (``ctx``: the scene's FeatureContext, needed by a model with a ``tether_bend`` curve)."""
     vp = [(pid, p) for pid, p in plans.items() if str(p["family"]).startswith("viewpoint:")]
     texts = []
     if not vp:
@@ -122,7 +126,7 @@ def viewpoints(out_dir: Path, model, trials, plans: dict) -> None:
     for ax, (pid, p) in zip(axes[:, 0], vp):
         sel = np.flatnonzero(trials.path_id == pid)
         t = int(sel[0])
-        feats = model.rows(None, trials.trial_cells(t), trials.trial_features(t))
+        feats = model.rows(ctx, trials.trial_cells(t), trials.trial_features(t))
         rep = risk.RiskReport.from_table(model.risk(feats), model.element_names)
         fails = trials.fail[sel]
         n = len(sel)

@@ -26,7 +26,7 @@ import torch
 import yaml
 
 import risk
-from risk.features import STOP
+from risk.features import STOP, TETHER_BEND
 from risk.learned import TrialBatch, fit_learned_risk
 from training import atomic, lock
 from training import config as C
@@ -37,6 +37,7 @@ from training.collect_trials import (
     executor,
     hold_folder,
     resolve,
+    scene_context,
 )
 from training.executor import ExecutorError, add_arguments
 from training.log import LOGGER, add_quiet, quiet_requested, setup
@@ -121,6 +122,13 @@ class ModelConfig:
     too. Unless ``causes`` names it, it joins every reason's cause set: the hover can end in
     any failure. Off (this default): the paper's six; ``configs/fit_risk.yaml`` turns it on
     (docs/learned-risk.md says why)."""
+    tether_bend: bool = False
+    """``pairs``: add the tether-bend element (``risk.features.TETHER_BEND``, the taut
+    tether's total bend at its contacts [rad]), a traverse curve the pair ranking may pair
+    with the others. Unless ``causes`` names it, it joins every cause set that names
+    ``tether_length`` or ``tether_contacts``. The rows then need the training scene
+    (computed from each trial's cells). Off (this default); docs/learned-risk.md has what
+    it does."""
 
     @property
     def kind(self) -> str:
@@ -163,6 +171,11 @@ class ModelConfig:
             raise C.ConfigError(f"model.lr must be positive, got {self.lr}")
         if self.lr > MAX_LR:
             raise C.ConfigError(f"model.lr must be at most {MAX_LR} (Adam's step size), got {C.short_repr(self.lr)}")
+        if self.tether_bend is not True and self.tether_bend is not False:
+            raise C.ConfigError(f"model.tether_bend must be true or false, got {C.short_repr(self.tether_bend)}")
+        if self.tether_bend and self.kind != "pairs":
+            raise C.ConfigError(f"model.tether_bend needs model.interaction: pairs (the planners have no element "
+                                f"of a {self.kind!r} head over the bend), got {self.kind!r}")
 
 
 @dataclass
@@ -203,8 +216,10 @@ class FitConfig:
 
     @property
     def feature_names(self) -> tuple[str, ...]:
-        """The model's features: the paper's six, then ``stop`` with ``model.stop``."""
-        return tuple(risk.FEATURE_NAMES) + ((STOP,) if self.model.stop else ())
+        """The model's features: the paper's six, then ``stop`` with ``model.stop`` and
+        ``tether_bend`` with ``model.tether_bend``."""
+        return (tuple(risk.FEATURE_NAMES) + ((STOP,) if self.model.stop else ())
+                + ((TETHER_BEND,) if self.model.tether_bend else ()))
 
     def element_causes(self) -> dict[str, list[str]]:
         """``causes`` as the fit uses them: with ``model.stop`` and no set naming ``stop``,
@@ -212,15 +227,27 @@ class FitConfig:
         out = {r: list(els) for r, els in self.causes.items()}
         if self.model.stop and not any(STOP in els for els in out.values()):
             out = {r: [*els, STOP] for r, els in out.items()}
+        if self.model.tether_bend and not any(TETHER_BEND in els for els in out.values()):
+            tether = ("tether_length", "tether_contacts")
+            out = {r: [*els, TETHER_BEND] if any(e in tether for e in els) else els for r, els in out.items()}
         return out
 
+    def scene_context(self):
+        """The training scene's :class:`risk.FeatureContext` when the rows need it (a
+        ``tether_bend`` column), else None (the trial records' features suffice)."""
+        if TETHER_BEND not in self.feature_names:
+            return None
+        return scene_context(self.collect.scene, self.collect.physics)
 
-def input_rows(names: tuple[str, ...]):
+
+def input_rows(names: tuple[str, ...], ctx=None):
     """``(features, cells) -> rows``: a trial's (n, 6) paper features and (n, ndim) cells to
-    the model's rows of columns ``names`` (the six and ``stop``; :func:`risk.feature_rows`)."""
+    the model's rows of columns ``names`` (:func:`risk.feature_rows`); ``ctx``, the training
+    scene's FeatureContext, is needed for a column beyond the six and ``stop``
+    (:meth:`FitConfig.scene_context`)."""
     if tuple(names) == tuple(risk.FEATURE_NAMES):
         return None
-    return lambda f, cells: risk.feature_rows(None, cells, names, f)
+    return lambda f, cells: risk.feature_rows(ctx, cells, names, f)
 
 
 def trial_batch(trials: Trials, causes: dict, names: tuple[str, ...] = tuple(risk.FEATURE_NAMES),
@@ -344,7 +371,8 @@ def _fit(cfg: FitConfig, out_dir: Path, trial_dir: Path, t0: float, t_collect: f
     n_val = len(np.unique(trials.path_id[is_val]))
 
     names = cfg.feature_names
-    train_b, val_b, eval_b = (trial_batch(trials.select(m), cfg.element_causes(), names, input_rows(names))
+    ctx = cfg.scene_context()
+    train_b, val_b, eval_b = (trial_batch(trials.select(m), cfg.element_causes(), names, input_rows(names, ctx))
                               for m in (is_train, is_val, is_eval))
     torch.set_num_threads(max(1, os.cpu_count() or 1))
     t1 = time.perf_counter()
@@ -401,7 +429,7 @@ def _fit(cfg: FitConfig, out_dir: Path, trial_dir: Path, t0: float, t_collect: f
         d["family"] = plans[pid]["family"]
         d["default_curves"] = float(pred["default_curves"][eval_pid == pid].mean())
         t = int(np.flatnonzero(trials.path_id == pid)[0])
-        eval_rows[pid] = model.rows(None, trials.trial_cells(t), trials.trial_features(t))
+        eval_rows[pid] = model.rows(ctx, trials.trial_cells(t), trials.trial_features(t))
         if getattr(model, "members", 1) > 1:
             _, d["interval_low"], d["interval_high"] = model.interval(eval_rows[pid])
             _, d["members_low"], d["members_high"] = model.interval(eval_rows[pid], dispersion=False)
@@ -445,7 +473,7 @@ def _fit(cfg: FitConfig, out_dir: Path, trial_dir: Path, t0: float, t_collect: f
     figures.loss_curves(out_dir / "loss.png", histories)
     figures.reliability(out_dir / "reliability.png", paths)
     figures.curves(out_dir / "curves.png", model, train_b)
-    figures.viewpoints(out_dir, model, trials, plans)
+    figures.viewpoints(out_dir, model, trials, plans, ctx)
     metrics["seconds"]["total"] = time.perf_counter() - t0
     atomic.write_text(out_dir / METRICS, json.dumps(metrics, indent=2))  # last: marks the run finished
     return out_dir

@@ -189,7 +189,8 @@ def refit(fit_cfg, base: Trials, plans: dict[int, dict], extra: list[Trials], mo
     train = Trials.concat([base.select(is_train), *extra])
     val = base.select(is_val)
     names = fit_cfg.feature_names
-    tb, vb = (trial_batch(t, fit_cfg.element_causes(), names, input_rows(names)) for t in (train, val))
+    ctx = fit_cfg.scene_context()
+    tb, vb = (trial_batch(t, fit_cfg.element_causes(), names, input_rows(names, ctx)) for t in (train, val))
     fit = fit_decomposed(path_set(tb, train.path_id), path_set(vb, val.path_id), names,
                          fit_cfg.model.decomposed(fit_cfg.seed), config=model_config, progress=LOGGER.info)
     return fit.model
