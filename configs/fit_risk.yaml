@@ -43,3 +43,10 @@ model:
   # more often than a pass through the same kind of cell (docs/learned-risk.md). The joint
   # head sees the flag too. Chosen on the transfer scene's gap, checked on these trials.
   stop: true
+  # The tether-bend element (risk.features.TETHER_BEND: the taut tether's total bend at its
+  # contacts, rad). In this staircase a long cable is nearly always a cable bent over the
+  # flight's edges, and without the bend the model put that risk on the tether-length curve,
+  # which over-predicted the long routes of the wider stairwell. Chosen from that transfer
+  # miss (2026-12-24), confirmed on a fresh transfer draw (seed 2) and on these trials:
+  # docs/learned-risk.md.
+  tether_bend: true
