@@ -10,13 +10,13 @@ lower bound, see ``_TetherSearch.traverse_bound``) over these labels is then exa
 tether length, contacts and bend as well.
 
 Fast path: the paper's elements (built-in locale/action tables + the built-in tether
-elements, length, contacts and bend, sharing one memoising ``risk.TautTether``), and any ``risk.JointFeatureElement``
-on that tether, run in the compiled loop of :mod:`planners._exact_core`. A joint element
-reads the whole feature row of a state, (cell, incoming move, move before it, tether):
-the label (cell, incoming move, contacts) still fixes it, so the search stays exact. Its
-cost is tabulated per contact sequence, cell and *motion class* (the distinct pairs of
-action length and turn over (previous move, move)), when the contact sequence is first
-met. Any other traverse element offering
+elements, length, contacts and bend, sharing one memoising ``risk.TautTether``), and any
+``risk.JointFeatureElement`` on that tether, run in the compiled loop of
+:mod:`planners._exact_core`. A joint element reads the whole feature row of a state,
+(cell, incoming move, move before it, tether): the label (cell, incoming move, contacts)
+still fixes it, so the search stays exact. Its cost is tabulated per contact sequence, cell
+and *motion class* (the distinct pairs of action length and turn over (previous move,
+move)), when the contact sequence is first met. Any other traverse element offering
 ``initial/advance/value/key`` runs in the Python label search; one offering only
 ``__call__`` is keyed on its whole history (exact but exponential: tiny grids only).
 """
