@@ -23,8 +23,9 @@ fast forms planners use:
 interaction, e.g. of the tether's contact with how the UAV moves); it is a traverse
 element with the incremental form, plus ``state_risk(rows)`` on feature rows. With a goal
 its rows may also hold the stop flag (``risk.features.STOP``: 1 at the goal, where the
-UAV stops and hovers), and with ``bend`` the taut tether's bend (``risk.features.TETHER_BEND``). :class:`StopElement` is the element of that flag alone: a locale
-element of the task, since it reads s_i and the goal.
+UAV stops and hovers), and with ``bend`` the taut tether's bend
+(``risk.features.TETHER_BEND``). :class:`StopElement` is the element of that flag alone: a
+locale element of the task, since it reads s_i and the goal.
 """
 
 from __future__ import annotations

@@ -74,6 +74,7 @@ __all__ = [
     "FREE_WIDTH",
     "TETHER_BEND",
     "EXTRA_FEATURES",
+    "EXTRA_UNITS",
     "tether_bend_column",
     "stop_column",
     "feature_rows",
@@ -235,6 +236,8 @@ FREE_WIDTH = "free_width"
 TETHER_BEND = "tether_bend"
 EXTRA_FEATURES: tuple[str, ...] = (STOP, FREE_WIDTH, TETHER_BEND)
 """Features beyond the paper's six that :func:`feature_rows` computes (module docstring)."""
+EXTRA_UNITS: dict[str, str] = {STOP: "flag", FREE_WIDTH: "m", TETHER_BEND: "rad"}
+"""Units of :data:`EXTRA_FEATURES` (as :data:`FEATURE_UNITS` for the paper's six)."""
 
 
 def stop_column(path) -> np.ndarray:

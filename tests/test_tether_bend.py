@@ -218,3 +218,10 @@ def test_bend_model_file_round_trips_and_reports(tmp_path):
     np.testing.assert_array_equal(back.risk(back.rows(ctx, path)), m.risk(m.rows(ctx, path)))
     rep = risk.risk_report(path, m.elements(ctx, goal=tuple(path[-1])))
     assert rep.path_risk == pytest.approx(risk.path_risk(m.risk(m.rows(ctx, path))), abs=1e-12)
+
+
+def test_every_feature_a_model_can_read_has_a_unit():
+    from risk.features import EXTRA_FEATURES, EXTRA_UNITS
+
+    assert set(EXTRA_UNITS) == set(EXTRA_FEATURES) and EXTRA_UNITS[TETHER_BEND] == "rad"
+    assert set(risk.FEATURE_UNITS) == set(risk.FEATURE_NAMES)

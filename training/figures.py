@@ -11,12 +11,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import risk  # noqa: E402
+from risk.features import EXTRA_UNITS  # noqa: E402
 from training import atomic  # noqa: E402
 
 __all__ = ["reliability", "curves", "viewpoints", "eval_paths", "eval_failures", "eval_state_hazards", "learning_curve", "loss_curves"]
 
-# units of the axes: the paper's six, and the extra features (risk.features.EXTRA_FEATURES)
-_UNITS = {**risk.FEATURE_UNITS, "stop": "flag", "free_width": "m", "tether_bend": "rad"}
+# units of the axes: the paper's six and the extra features
+_UNITS = {**risk.FEATURE_UNITS, **EXTRA_UNITS}
 
 
 def _save(fig, path: Path) -> None:
