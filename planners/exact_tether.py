@@ -35,7 +35,7 @@ from risk import (
     TraverseFeatureElement,
     action_length,
 )
-from risk.elements import move_turns
+from risk.elements import JOINT_COLUMNS, move_turns
 
 from risk.decomposed import KnotCurve, PairFunction
 
@@ -49,11 +49,11 @@ __all__ = ["ExactTetherPlanner", "exact_search"]
 
 EXACT_NOTE = "exact: labels merge only on equal (cell, last move, traverse summary keys)"
 
-_TETHER_COLUMNS = {"tether_length": 4, "tether_contacts": 5, "tether_bend": 7}
-"""Column of each tether feature in a joint element's and the packed elements' rows (the
-six features, the stop flag at 6, the bend at 7)."""
-_TETHER = {4, 5, 7}  # the columns that change with the contact sequence
-_WIDTH = 8  # the widest joint row: six features, stop flag, bend
+_TETHER_COLUMNS = {n: JOINT_COLUMNS[n] for n in ("tether_length", "tether_contacts", "tether_bend")}
+"""Column of each tether feature in a joint element's and the packed elements' rows
+(:data:`risk.elements.JOINT_COLUMNS`; the compiled search fills these, 4, 5 and 7)."""
+_TETHER = set(_TETHER_COLUMNS.values())  # the columns that change with the contact sequence
+_WIDTH = len(JOINT_COLUMNS)  # the widest joint row: six features, stop flag, bend
 
 
 class ExactTetherPlanner:

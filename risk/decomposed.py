@@ -39,7 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .elements import JointFeatureElement, StopElement, TraverseFeatureElement, paper_elements
+from .elements import (JOINT_COLUMNS, JointFeatureElement, StopElement, TraverseFeatureElement, joint_width,
+                       paper_elements)
 from .features import EXTRA_FEATURES, FEATURE_NAMES, FREE_WIDTH, STOP, TETHER_BEND, FeatureContext, feature_rows
 
 __all__ = ["PAIR_SEP", "pair_name", "split_pair", "make_knots", "interp_weights", "purify", "DecomposedRisk",
@@ -466,8 +467,12 @@ class DecomposedRisk:
     def pair_columns(self, name: str) -> tuple[int, int]:
         """Columns of pair ``name`` in a joint element's rows (:data:`FEATURE_NAMES`, then
         ``stop`` at column 6 and ``tether_bend`` at column 7)."""
-        extra = {STOP: len(FEATURE_NAMES), TETHER_BEND: len(FEATURE_NAMES) + 1}
-        return tuple(FEATURE_NAMES.index(n) if n in FEATURE_NAMES else extra[n] for n in split_pair(name))
+        cols = split_pair(name)
+        missing = [n for n in cols if n not in JOINT_COLUMNS]
+        if missing:
+            raise ValueError(f"pair {name!r} reads {missing}, which no joint element's row holds "
+                             f"(columns: {list(JOINT_COLUMNS)})")
+        return tuple(JOINT_COLUMNS[n] for n in cols)
 
     def pair_fn(self, name: str, width: int):
         """``rows -> r`` of pair element ``name`` (mean model) for (n, width) rows in the
@@ -519,7 +524,7 @@ class DecomposedRisk:
             else:
                 els.extend(paper_elements(ctx, curves={n: mean.curve(n)}, names=(n,)))
         bend = TETHER_BEND in names
-        width = len(FEATURE_NAMES) + 2 if bend else len(FEATURE_NAMES) + (STOP in names)
+        width = joint_width(STOP in names, bend)
         for n in mean.pair_names:
             els.append(JointFeatureElement(ctx, mean.pair_fn(n, width), name=n, goal=goal if STOP in names else None,
                                            columns=mean.pair_columns(n), bend=bend))

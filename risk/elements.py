@@ -48,6 +48,8 @@ __all__ = [
     "ActionFeatureElement",
     "TraverseFeatureElement",
     "JointFeatureElement",
+    "JOINT_COLUMNS",
+    "joint_width",
     "StopElement",
     "paper_elements",
     "check_element",
@@ -55,6 +57,17 @@ __all__ = [
 ]
 
 CATEGORIES = ("locale", "action", "traverse")
+
+JOINT_COLUMNS: dict[str, int] = {**{n: i for i, n in enumerate(FEATURE_NAMES)}, STOP: len(FEATURE_NAMES),
+                                 TETHER_BEND: len(FEATURE_NAMES) + 1}
+"""Column of each feature in a :class:`JointFeatureElement`'s rows: the paper's six, then the
+stop flag, then the tether's bend (the one layout every planner and model uses)."""
+
+
+def joint_width(goal: bool, bend: bool) -> int:
+    """Columns of a joint element's rows: 6; 7 with the stop flag (``goal``); all of
+    :data:`JOINT_COLUMNS` with the bend (the flag then 0.0 without a goal)."""
+    return len(JOINT_COLUMNS) if bend else len(FEATURE_NAMES) + bool(goal)
 
 
 @runtime_checkable
@@ -326,7 +339,7 @@ class JointFeatureElement:
         self.goal = None if goal is None else tuple(int(v) for v in ctx.grid.check_path(np.asarray([goal]),
                                                                                          r_c=np.inf)[0])
         self.bend = bool(bend)
-        self.width = len(FEATURE_NAMES) + 2 if self.bend else len(FEATURE_NAMES) + (self.goal is not None)
+        self.width = joint_width(self.goal is not None, self.bend)
         cols = tuple(range(self.width)) if columns is None else tuple(sorted({int(c) for c in columns}))
         if not cols or cols[0] < 0 or cols[-1] >= self.width:
             raise ValueError(f"JointFeatureElement {name!r}: columns must lie in 0..{self.width - 1}, got {columns!r}")

@@ -225,3 +225,21 @@ def test_every_feature_a_model_can_read_has_a_unit():
 
     assert set(EXTRA_UNITS) == set(EXTRA_FEATURES) and EXTRA_UNITS[TETHER_BEND] == "rad"
     assert set(risk.FEATURE_UNITS) == set(risk.FEATURE_NAMES)
+
+
+def test_joint_row_layout_is_one_table():
+    """Models, elements and the exact planner read the same columns: the six, stop, bend."""
+    from planners.exact_tether import _TETHER_COLUMNS, _WIDTH
+    from risk.elements import JOINT_COLUMNS, joint_width
+
+    m = bend_model(seed=0)
+    assert m.pair_columns("distance:tether_bend") == (0, 7) and m.pair_columns("stop:tether_bend") == (6, 7)
+    assert _TETHER_COLUMNS == {"tether_length": 4, "tether_contacts": 5, TETHER_BEND: 7} and _WIDTH == 8
+    assert [joint_width(g, b) for g in (False, True) for b in (False, True)] == [6, 8, 7, 8]
+    assert list(JOINT_COLUMNS)[:6] == list(risk.FEATURE_NAMES)
+    fw = DecomposedRisk((*risk.FEATURE_NAMES, "free_width"), [BEND_KNOTS[n] for n in risk.FEATURE_NAMES] + [[0.0, 1.0]],
+                        [np.zeros((1, len(BEND_KNOTS[n]))) for n in risk.FEATURE_NAMES] + [np.zeros((1, 2))],
+                        (("distance", "free_width"),), [(np.asarray(KNOTS["distance"]), np.array([0.0, 1.0]))],
+                        [np.zeros((1, 4, 2))])
+    with pytest.raises(ValueError, match="no joint element's row holds"):
+        fw.pair_columns("distance:free_width")
