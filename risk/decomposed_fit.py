@@ -49,7 +49,8 @@ import torch
 
 from .decomposed import DecomposedRisk, check_pairs, interp_weights, make_knots, pair_name, purify
 
-__all__ = ["PathSet", "DecomposedFitConfig", "DecomposedFit", "fit_decomposed", "path_set", "fit_dispersion"]
+__all__ = ["PathSet", "DecomposedFitConfig", "DecomposedFit", "fit_decomposed", "path_set", "fit_dispersion",
+           "dispersion_mle", "dispersion_interval"]
 
 
 @dataclass
@@ -563,17 +564,11 @@ def path_gain(before: np.ndarray, after: np.ndarray, trials: float) -> tuple[flo
 
 
 def fit_dispersion(model: DecomposedRisk, paths: PathSet) -> float:
-    """Maximum-likelihood path-level over-dispersion phi of ``model`` on ``paths``.
-
-    Each path's failures k of n trials are taken as beta-binomial with mean r (the model's
-    Eq. 3 risk of the path) and intra-path correlation phi: the path's true failure rate is
-    Beta(r (1/phi - 1), (1 - r)(1/phi - 1)), of variance phi r (1 - r). phi = 0 is the
-    binomial (the features say all there is); phi > 0 measures what they miss, which the
-    bootstrap members cannot show. Fitted on the validation paths (scipy's bounded scalar
-    minimiser over [1e-6, 0.9])."""
-    from scipy.optimize import minimize_scalar
-    from scipy.stats import betabinom
-
+    """Maximum-likelihood path-level over-dispersion phi of ``model`` on ``paths``
+    (:func:`dispersion_mle` of each path's failures k of n trials around the model's Eq. 3
+    risk r of the path). phi = 0 is the binomial (the features say all there is); phi > 0
+    measures what they miss, which the bootstrap members cannot show. Fitted on the
+    validation paths."""
     groups = np.unique(paths.path_group)
     k, n, r = np.zeros(len(groups)), np.zeros(len(groups)), np.zeros(len(groups))
     for i, g in enumerate(groups):
@@ -582,14 +577,66 @@ def fit_dispersion(model: DecomposedRisk, paths: PathSet) -> float:
         k[i] = paths.count[rows & (paths.fail >= 0)].sum()
         p = int(np.flatnonzero(paths.path_group == g)[0])
         r[i] = -np.expm1(-model.hazards(paths.feats[p, : paths.n_states[p]]).sum())
-    r = np.clip(r, 1e-6, 1 - 1e-6)
+    return dispersion_mle(k, n, r)
 
-    def nll(phi: float) -> float:
-        c = 1.0 / phi - 1.0
-        return -float(betabinom.logpmf(k, n, r * c, (1 - r) * c).sum())
 
-    res = minimize_scalar(nll, bounds=(1e-6, 0.9), method="bounded", options={"xatol": 1e-5})
-    return float(res.x) if nll(res.x) < nll(1e-6) else 0.0
+_PHI_MAX = 0.9
+"""Upper end of the dispersion search: phi near 1 makes every path all-or-nothing."""
+
+
+def _dispersion_data(k, n, r) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    k, n, r = (np.asarray(v, dtype=float) for v in (k, n, r))
+    if k.ndim != 1 or not k.shape == n.shape == r.shape or k.size == 0:
+        raise ValueError(f"dispersion needs equal-length, non-empty 1-d failures, trials and risks; got shapes "
+                         f"{k.shape}, {n.shape}, {r.shape}")
+    if not (np.all(np.isfinite(k)) and np.all(np.isfinite(n)) and np.all(np.isfinite(r))):
+        raise ValueError("dispersion: failures, trials and risks must be finite")
+    if np.any(n < 1) or np.any(k < 0) or np.any(k > n) or np.any(k != np.round(k)) or np.any(n != np.round(n)):
+        raise ValueError("dispersion: each path needs integer trials n >= 1 and failures 0 <= k <= n")
+    if np.any((r < 0) | (r > 1)):
+        raise ValueError("dispersion: risks must be probabilities in [0, 1]")
+    return k, n, np.clip(r, 1e-6, 1 - 1e-6)
+
+
+def _dispersion_nll(phi: float, k: np.ndarray, n: np.ndarray, r: np.ndarray) -> float:
+    from scipy.stats import betabinom
+
+    c = 1.0 / phi - 1.0
+    return -float(betabinom.logpmf(k, n, r * c, (1 - r) * c).sum())
+
+
+def dispersion_mle(k, n, r) -> float:
+    """Maximum-likelihood over-dispersion phi of paths with failures ``k`` of ``n`` trials
+    around predicted risks ``r`` (one entry per path): each path's true failure rate is
+    Beta(r (1/phi - 1), (1 - r)(1/phi - 1)), of variance phi r (1 - r), its failures
+    binomial given it (beta-binomial). 0 when the binomial (phi -> 0) fits at least as well.
+    scipy's bounded scalar minimiser over [1e-6, 0.9]. Raises ValueError on counts that are
+    no counts or risks outside [0, 1]."""
+    from scipy.optimize import minimize_scalar
+
+    k, n, r = _dispersion_data(k, n, r)
+    res = minimize_scalar(_dispersion_nll, bounds=(1e-6, _PHI_MAX), method="bounded", args=(k, n, r),
+                          options={"xatol": 1e-5})
+    return float(res.x) if _dispersion_nll(res.x, k, n, r) < _dispersion_nll(1e-6, k, n, r) else 0.0
+
+
+def dispersion_interval(k, n, r, confidence: float = 0.95) -> tuple[float, float]:
+    """Profile-likelihood interval of :func:`dispersion_mle`'s phi: the phi in [0, 0.9] whose
+    negative log-likelihood is within chi2(1, confidence) / 2 of the minimum (scipy's brentq
+    on each side). A bound at 0 or 0.9 means the data do not exclude that end."""
+    from scipy.optimize import brentq
+    from scipy.stats import chi2
+
+    if not 0 < confidence < 1:
+        raise ValueError(f"dispersion_interval: confidence must be in (0, 1), got {confidence!r}")
+    k, n, r = _dispersion_data(k, n, r)
+    lo_end = 1e-6
+    best = max(dispersion_mle(k, n, r), lo_end)
+    cut = _dispersion_nll(best, k, n, r) + chi2.ppf(confidence, 1) / 2
+    f = lambda phi: _dispersion_nll(phi, k, n, r) - cut  # noqa: E731
+    lo = 0.0 if f(lo_end) <= 0 else brentq(f, lo_end, best, xtol=1e-7)
+    hi = _PHI_MAX if f(_PHI_MAX) <= 0 else brentq(f, best, _PHI_MAX, xtol=1e-7)
+    return float(lo), float(hi)
 
 
 def _blocks(spec: _Spec, theta: np.ndarray) -> dict:

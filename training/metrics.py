@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import norm
 
-__all__ = ["wilson_interval", "brier", "ece", "ece_of_counts", "ece_null", "per_path", "ci_gap", "state_hazards"]
+__all__ = ["wilson_interval", "brier", "ece", "ece_of_counts", "ece_null", "within_tolerance_null", "per_path", "ci_gap",
+           "state_hazards"]
 
 
 def wilson_interval(failures, n, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
@@ -62,6 +63,41 @@ def ece_of_counts(failures, trials, predicted, bins: int = 10) -> np.ndarray:
     return gap.sum(axis=-1) / n.sum()
 
 
+def _calibrated_failures(who: str, predicted, trials, dispersion, draws: int, seed: int, per_path: bool = False):
+    """``(r, n, phi, k)``: the design checked (``who`` starts every error) and ``draws`` draws
+    of its failure counts under a model calibrated up to its over-dispersion: path j's true
+    rate Beta with mean r_j and variance phi_j r_j (1 - r_j) (phi 0: r_j itself), its ``n_j``
+    trials binomial (numpy, seeded). ``dispersion``: one phi, or with ``per_path`` one per path."""
+    r = np.asarray(predicted, float)
+    n = np.asarray(trials, dtype=np.int64)
+    if r.ndim != 1 or r.shape != n.shape or r.size == 0:
+        raise ValueError(f"{who} needs equal-length, non-empty predicted and trials")
+    if np.any(~np.isfinite(r)) or np.any((r < 0) | (r > 1)):
+        raise ValueError(f"{who}: predicted must be probabilities in [0, 1]")
+    if np.any(n < 1):
+        raise ValueError(f"{who}: every path needs trials >= 1")
+    ok = np.ndim(dispersion) == 0 or (per_path and np.ndim(dispersion) == 1 and np.size(dispersion) == r.size)
+    phi = np.broadcast_to(np.asarray(dispersion, dtype=float), r.shape) if ok else None
+    if phi is None or not (np.all(np.isfinite(phi)) and np.all((phi >= 0) & (phi < 1))):
+        form = "one phi in [0, 1), or one per path" if per_path else "one phi in [0, 1)"
+        raise ValueError(f"{who}: dispersion must be {form}, got {dispersion!r}")
+    if type(draws) is not int or draws < 1:
+        raise ValueError(f"{who}: draws must be an int >= 1, got {draws!r}")
+    rng = np.random.default_rng(seed)
+    q = np.broadcast_to(r, (draws, r.size))
+    d = phi > 0
+    if d.any():
+        c = 1.0 / phi[d] - 1.0
+        a, b = np.maximum(r[d] * c, 1e-12), np.maximum((1 - r[d]) * c, 1e-12)
+        beta = rng.beta(np.broadcast_to(a, (draws, a.size)), np.broadcast_to(b, (draws, b.size)))
+        if d.all():
+            q = beta
+        else:
+            q = q.copy()
+            q[:, d] = beta
+    return r, n, phi, rng.binomial(n, q)
+
+
 def ece_null(predicted, trials, dispersion: float, observed: float | None = None, bins: int = 10,
              draws: int = 4000, seed: int = 0) -> dict:
     """The ECE that an exactly calibrated model would show on this design, by simulation.
@@ -77,30 +113,45 @@ def ece_null(predicted, trials, dispersion: float, observed: float | None = None
 
     With few paths the floor is high: a path's own deviation from the mean rate does not
     average out within a bin of a few paths."""
-    r = np.asarray(predicted, float)
-    n = np.asarray(trials, dtype=np.int64)
-    if r.ndim != 1 or r.shape != n.shape or r.size == 0:
-        raise ValueError("ece_null needs equal-length, non-empty predicted and trials")
-    if np.any(~np.isfinite(r)) or np.any((r < 0) | (r > 1)):
-        raise ValueError("ece_null: predicted must be probabilities in [0, 1]")
-    if np.any(n < 1):
-        raise ValueError("ece_null: every path needs trials >= 1")
-    if not (np.isfinite(dispersion) and 0 <= dispersion < 1):
-        raise ValueError(f"ece_null: dispersion must be in [0, 1), got {dispersion!r}")
-    if type(draws) is not int or draws < 1:
-        raise ValueError(f"ece_null: draws must be an int >= 1, got {draws!r}")
-    rng = np.random.default_rng(seed)
-    q = np.broadcast_to(r, (draws, r.size))
-    if dispersion > 0:
-        c = 1.0 / dispersion - 1.0
-        a, b = np.maximum(r * c, 1e-12), np.maximum((1 - r) * c, 1e-12)
-        q = rng.beta(np.broadcast_to(a, q.shape), np.broadcast_to(b, q.shape))
-    e = ece_of_counts(rng.binomial(n, q), n, r, bins)
+    r, n, _, k = _calibrated_failures("ece_null", predicted, trials, dispersion, draws, seed)
+    e = ece_of_counts(k, n, r, bins)
     out = {"dispersion": float(dispersion), "draws": draws, "mean": float(e.mean()), "median": float(np.median(e)),
            "p05": float(np.percentile(e, 5)), "p95": float(np.percentile(e, 95))}
     if observed is not None:
         out["observed"] = float(observed)
         out["p_value"] = float((e >= observed).mean())
+    return out
+
+
+def within_tolerance_null(predicted, trials, dispersion, tolerance: float, observed: int | None = None,
+                          draws: int = 20000, seed: int = 0) -> dict:
+    """How many of these paths a model calibrated up to its own over-dispersion would get
+    "right": predicted risk inside the observed Wilson 95% CI or within ``tolerance`` of it
+    (:func:`ci_gap`), the planned-path criterion of evaluate.py, refine.py and transfer.py.
+
+    Path ``j`` has the model's risk ``predicted[j]`` and ``trials[j]`` trials; under the model
+    its true rate is Beta with mean predicted[j] and variance ``dispersion`` r (1 - r) (0:
+    exactly predicted, binomial noise only; one phi, or one per path when the paths were
+    predicted by different models), its failures binomial. Returns, over ``draws``
+    simulated designs (numpy, seeded): the mean, median, 5% and 95% points of the count, the
+    chance that every path is right (``p_all``) and each path's chance (``per_path``); given
+    the ``observed`` count, ``p_value``: the share of draws with at most that many."""
+    if not (np.isfinite(tolerance) and tolerance >= 0):
+        raise ValueError(f"within_tolerance_null: tolerance must be finite and >= 0, got {tolerance!r}")
+    r, n, phi, k = _calibrated_failures("within_tolerance_null", predicted, trials, dispersion, draws, seed,
+                                      per_path=True)
+    lo, hi = wilson_interval(k, np.broadcast_to(n, k.shape))
+    gap = np.where(r > hi, r - hi, np.where(r < lo, lo - r, 0.0))  # |ci_gap|, vectorised
+    right = gap <= tolerance
+    count = right.sum(axis=1)
+    out = {"paths": int(r.size), "dispersion": phi.tolist() if np.ptp(phi) > 0 else float(phi[0]),
+           "tolerance": float(tolerance), "draws": draws,
+           "mean": float(count.mean()), "median": float(np.median(count)), "p05": float(np.percentile(count, 5)),
+           "p95": float(np.percentile(count, 95)), "p_all": float((count == r.size).mean()),
+           "per_path": right.mean(axis=0).tolist()}
+    if observed is not None:
+        out["observed"] = int(observed)
+        out["p_value"] = float((count <= observed).mean())
     return out
 
 
