@@ -21,12 +21,20 @@ import risk
 
 from .config import ConfigError, StairConfig
 
-__all__ = ["Box", "Scene", "BodyIds", "build_bodies", "KIND_WALL", "KIND_RAILING", "KIND_ROBOT", "GROUP_CLUTTER"]
+__all__ = ["Box", "Scene", "BodyIds", "build_bodies", "KIND_WALL", "KIND_RAILING", "KIND_ROBOT", "GROUP_CLUTTER",
+           "RAY_GROUP"]
 
 KIND_WALL, KIND_RAILING, KIND_ROBOT = "wall", "railing", "robot"
 
 # Collision filter groups (pybullet: a pair collides when group_a & mask_b and group_b & mask_a).
-GROUP_ENV, GROUP_UAV, GROUP_TETHER, GROUP_CLUTTER = 1, 2, 4, 8
+RAY_GROUP = 1
+"""The collision group of a pybullet ray (Bullet's default filter group). A ray hits a body
+only when the masks match both ways too: the ray's ``collisionFilterMask`` has the body's
+group and the body's mask has ``RAY_GROUP``, so every body a sensor ray must see keeps this
+bit in its mask. No body takes it as its group: the scene's bodies would then pass each
+other's masks, and the broadphase would pair every static body with every other one (20
+times the cost of a physics step)."""
+GROUP_UAV, GROUP_TETHER, GROUP_CLUTTER, GROUP_ENV = 2, 4, 8, 16
 
 _COLOURS = {KIND_WALL: (0.75, 0.75, 0.72, 1.0), KIND_RAILING: (0.55, 0.35, 0.2, 1.0), KIND_ROBOT: (0.2, 0.4, 0.8, 1.0)}
 
@@ -326,7 +334,8 @@ def build_bodies(scene: Scene, client: int, visual: bool = False, clutter_margin
                 baseMass=0.0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
                 basePosition=[0, 0, 0], physicsClientId=client,
             )
-            p.setCollisionFilterGroupMask(body, -1, GROUP_ENV, GROUP_UAV | GROUP_TETHER, physicsClientId=client)
+            p.setCollisionFilterGroupMask(body, -1, GROUP_ENV, GROUP_UAV | GROUP_TETHER | RAY_GROUP,
+                                     physicsClientId=client)
             p.changeDynamics(body, -1, lateralFriction=0.8, restitution=0.0, physicsClientId=client)
             by_kind.setdefault(kind, []).append(body)
     rails = [b for b in scene.boxes if b.kind == KIND_RAILING] if clutter_margin > 0 else []
@@ -337,5 +346,5 @@ def build_bodies(scene: Scene, client: int, visual: bool = False, clutter_margin
             collisionFramePositions=[b.centre.tolist() for b in part], physicsClientId=client,
         )
         body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=col, basePosition=[0, 0, 0], physicsClientId=client)
-        p.setCollisionFilterGroupMask(body, -1, GROUP_CLUTTER, 0, physicsClientId=client)
+        p.setCollisionFilterGroupMask(body, -1, GROUP_CLUTTER, RAY_GROUP, physicsClientId=client)  # seen by rays only
     return BodyIds(by_kind)

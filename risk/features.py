@@ -14,7 +14,9 @@ visibility         [0, 1]    locale     share of unobstructed lines of sight fro
                                         localising camera (on the ground robot) to the
                                         2^dim + 1 sample points of the UAV cell s_i (its
                                         centre and the points at +-0.35 cell along every
-                                        diagonal); 1 = fully visible, 0 = fully occluded.
+                                        diagonal), tested against the obstacles
+                                        (``FeatureContext.tether_grid``), not the UAV's
+                                        grown ones; 1 = fully visible, 0 = fully occluded.
 action_length      m         action     ||s_i - s_{i-1}|| * resolution; 0 at s_0.
 turn               rad       action     angle between the moves s_{i-1}-s_{i-2} and
                                         s_i-s_{i-1}, in [0, pi]; 0 at s_0 and s_1.
@@ -347,9 +349,10 @@ class FeatureContext:
     anchor : sequence of float, optional
         Tether anchor in cell coordinates; default: the centre of the first free cell.
     tether_grid : OccupancyGrid, optional
-        Obstacles the taut tether wraps around (grown by the cable radius only), on the
-        lattice of ``grid``; every free cell of ``grid`` must be free in it. Default:
-        ``grid`` itself (the tether treated like the UAV).
+        The obstacles themselves, grown by the cable radius only, on the lattice of ``grid``;
+        every free cell of ``grid`` must be free in it. The taut tether wraps around them and
+        the camera's lines of sight are tested against them. Default: ``grid`` itself (the
+        tether and the sight lines treated like the UAV).
     """
 
     grid: OccupancyGrid
@@ -397,8 +400,12 @@ class FeatureContext:
 
     @cached_property
     def visibility(self) -> np.ndarray:
-        """Per-cell visibility field [0, 1]."""
-        return visibility_field(self.grid, self.camera)
+        """Per-cell visibility field [0, 1]: lines of sight tested against ``tether_grid``,
+        the obstacles themselves (a line of sight is blocked by the structure, not by the
+        structure grown by the UAV's radius, as ``grid`` has it). Until 2026-12-24 it was
+        tested against ``grid``, which put 0.55 against the simulated camera's 0.67 on
+        average in the staircase and was off by more than 0.5 on 12% of its cells."""
+        return visibility_field(self.tether_grid, self.camera) * self.grid.viable
 
     @cached_property
     def free_width(self) -> np.ndarray:

@@ -60,6 +60,23 @@ def test_visibility_wall_shadow():
     assert np.all((v >= 0) & (v <= 1))
 
 
+def test_context_visibility_sees_past_the_uavs_grown_obstacles():
+    """The camera's lines of sight are blocked by the obstacles (``tether_grid``), not by the
+    obstacles grown by the UAV's radius (``grid``): a sight line that grazes a post is clear,
+    though the UAV could not fly the cells beside the post."""
+    from risk.features import FeatureContext
+
+    real = np.zeros((11, 11), bool)
+    real[5, 4] = True  # a post beside the row y = 5
+    grown = real.copy()
+    grown[4:7, 3:6] = True  # the post grown by one cell for the UAV
+    ctx = FeatureContext(OccupancyGrid(grown), camera=(0, 5), tether_grid=OccupancyGrid(real))
+    assert visibility_field(OccupancyGrid(grown), camera=(0, 5))[10, 5] == 0.0  # the old test: behind the grown post
+    assert ctx.visibility[10, 5] > 0.5  # the line y = 5 clears the post itself
+    np.testing.assert_array_equal(ctx.visibility, visibility_field(OccupancyGrid(real), (0, 5)) * ~grown)
+    assert ctx.visibility[5, 5] == 0.0  # a cell the UAV cannot occupy has no visibility
+
+
 def test_visibility_3d_open_space_is_one():
     g = OccupancyGrid(np.zeros((5, 5, 5), bool))
     v = visibility_field(g, camera=(2, 2, 2))
@@ -132,8 +149,9 @@ def test_tether_wraps_the_tether_grid_not_the_uav_grid():
     assert own[-1, 5] == 0
     assert own[-1, 4] == pytest.approx(np.hypot(2, 8) * 0.5)
     assert uav_only[-1, 4] > own[-1, 4]
-    # The other features use the UAV's grid either way.
-    np.testing.assert_allclose(own[:, :4], uav_only[:, :4])
+    # Distance and the action features use the UAV's grid either way (visibility, column 1,
+    # sees the obstacles themselves: test_context_visibility_sees_past_the_uavs_grown_obstacles).
+    np.testing.assert_allclose(own[:, [0, 2, 3]], uav_only[:, [0, 2, 3]])
 
 
 def test_tether_grid_default_and_bad_inputs():
