@@ -64,7 +64,9 @@ def _phi(model_file: Path, cache: dict) -> float:
 
 def planned_rows(path: Path) -> tuple[str, float, list[dict]]:
     """(kind, tolerance, rows) of one results file; each row: task, method, predicted,
-    trials, failures, model file, and ``key`` (the same key for the same route). Raises
+    trials, failures, model file, and ``key`` (the same key for the same route: its cells; in
+    a transfer.json written before routes carried their cells, its task, states, prediction
+    and outcome). Raises
     ValueError naming the file when it is neither kind or holds no predicted path."""
     try:
         d = json.loads(path.read_text())
@@ -93,7 +95,10 @@ def planned_rows(path: Path) -> tuple[str, float, list[dict]]:
             for v in d["per_path"]:
                 rows.append({"task": v["task"], "method": v["family"], "predicted": float(v["predicted"]),
                              "trials": int(v["trials"]), "failures": int(v["failures"]), "model": model,
-                             "key": (v["task"], int(v["states"]), round(float(v["predicted"]), 12), int(v["trials"]),
+                             # the route's cells where the file has them; files before 2026-12-24
+                             # have not, and a route is then told by its states, prediction and outcome
+                             "key": (v["task"], tuple(map(tuple, v["cells"]))) if "cells" in v else
+                                    (v["task"], int(v["states"]), round(float(v["predicted"]), 12), int(v["trials"]),
                                      int(v["failures"]))})
         else:
             raise KeyError("tasks and config, or mode = planners and per_path")

@@ -298,6 +298,7 @@ def path_rows(plans: list[dict], pred: dict[str, np.ndarray], failed: np.ndarray
     for i, (p, s) in enumerate(zip(plans, ci_checks(pred["learned"], failed))):
         row = {"path_id": p["path_id"], "family": p["family"], "states": len(p["cells"]),
                **{k: p[k] for k in ("task", "plan_seconds") if k in p},
+               **({"cells": np.asarray(p["cells"]).tolist()} if "task" in p else {}),  # a planned route's own cells
                "predicted": s["predicted"], "predicted_default_curves": float(pred["default_curves"][i]),
                "trials": s["trials"], "failures": s["failures"], "observed": s["observed"],
                "ci": [s["ci_low"], s["ci_high"]], "inside_ci": s["inside_ci"],

@@ -139,6 +139,21 @@ def test_reads_planners_mode_transfer(tmp_path):
     (res,) = planned_floor.main([str(t), "--draws", "1000"])
     assert (res["rows"], res["paths"], res["within"], res["rows_within"]) == (3, 2, 1, 1)
     assert res["kind"] == "transfer" and res["phi_model"] == [0.12]
+    # With the routes' cells (transfer.py since 2026-12-24) a route is told by its cells: three
+    # rows alike in states, prediction and outcome (one route by the old key) on two routes
+    # count two, and on three routes three.
+    rows[2] |= {"states": 20, "predicted": 0.24, "failures": 43}
+    for r, c in zip(rows, ([[0, 0, 0]] * 20, [[0, 0, 0]] * 20, [[1, 1, 1]] * 20)):
+        r["cells"] = c
+    t.write_text(json.dumps({"mode": "planners", "model": str(mf), "tolerance": 0.03, "per_path": rows}))
+    assert planned_floor.main([str(t), "--draws", "100"])[0]["paths"] == 2
+    rows[1]["cells"] = [[2, 2, 2]] * 20
+    t.write_text(json.dumps({"mode": "planners", "model": str(mf), "tolerance": 0.03, "per_path": rows}))
+    assert planned_floor.main([str(t), "--draws", "100"])[0]["paths"] == 3
+    for r in rows:
+        del r["cells"]
+    t.write_text(json.dumps({"mode": "planners", "model": str(mf), "tolerance": 0.03, "per_path": rows}))
+    assert planned_floor.main([str(t), "--draws", "100"])[0]["paths"] == 1  # the old files' key
 
 
 def test_bad_files_are_one_clear_error(tmp_path):

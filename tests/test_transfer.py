@@ -113,6 +113,8 @@ def test_transfer_planners_mode_scores_every_planners_path_on_shared_seeds(tmp_p
         assert d["paths"] == 2 and d["inside_ci"] == sum(r["inside_ci"] for r in mine)
         assert set(d["success"]) == {"under", "well"}
     plans = t.planned_paths(WIDE, None, synthetic_model(seed=1, members=3), 1.0)
+    for r, p in zip(rows, plans):  # each planned row carries its route
+        np.testing.assert_array_equal(r["cells"], p["cells"])
     by = {(p["task"], p["family"]): p for p in plans}
     for (task, m), p in by.items():  # same viewpoint, same path -> same outcome (same seeds)
         for m2 in t.PLANNERS:
