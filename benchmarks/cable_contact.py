@@ -41,22 +41,34 @@ from training.metrics import state_hazards
 from training.shards import trial_seed
 
 
-def parse(argv: list[str] | None = None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--task", default="red", help="viewpoint of the scene (default red)")
+def path_parser(description: str, scene: str, task: str) -> argparse.ArgumentParser:
+    """The options of a script that flies one planner's path to one viewpoint on seeds of its
+    own (this one, studies/stop_failures.py): ``--scene``, ``--task``, ``--method``,
+    ``--model``, ``--kappa``, ``--trials``, ``--seed``; :func:`checked` validates them."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--task", default=task, help=f"viewpoint of the scene (default {task})")
     ap.add_argument("--method", default="risk_aware_learned",
                     choices=[m for m in METHODS if m not in RL_METHODS], help="planner whose path is flown")
     ap.add_argument("--model", default="runs/default/model.pt", help="model file the learned planners plan on")
-    ap.add_argument("--score", default=None,
-                    help="model file whose per-state r_i is reported (default: --model for a learned method)")
-    ap.add_argument("--scene", default="configs/staircase.yaml")
+    ap.add_argument("--scene", default=scene)
     ap.add_argument("--kappa", type=float, default=1.0, help="risk_aware_pessimistic's kappa (evaluate.yaml's)")
     ap.add_argument("--trials", type=int, default=40)
     ap.add_argument("--seed", type=int, default=30000)
+    return ap
+
+
+def checked(ap: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
     a = ap.parse_args(argv)
     if a.trials < 1:
         ap.error(f"--trials must be >= 1, got {a.trials}")
     return a
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    ap = path_parser(__doc__.splitlines()[0], "configs/staircase.yaml", "red")
+    ap.add_argument("--score", default=None,
+                    help="model file whose per-state r_i is reported (default: --model for a learned method)")
+    return checked(ap, argv)
 
 
 def fly(scene, path, seeds, progress: bool = True) -> list[list]:

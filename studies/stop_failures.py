@@ -29,30 +29,25 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-import envs
-from training.collect_trials import resolve
-from training.evaluate import METHODS, MODEL_FREE, RL_METHODS, plan_task
-from training.shards import trial_seed
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import cable_contact  # noqa: E402
+import envs  # noqa: E402
+from training.collect_trials import resolve  # noqa: E402
+from training.evaluate import MODEL_FREE, plan_task  # noqa: E402
+from training.shards import trial_seed  # noqa: E402
 
 
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scene", default="configs/stairwell_wide.yaml")
-    ap.add_argument("--task", default="under", help="viewpoint of the scene (default under)")
-    ap.add_argument("--method", default="risk_aware_learned", choices=[m for m in METHODS if m not in RL_METHODS])
-    ap.add_argument("--model", default="runs/default/model.pt", help="model file the learned planners plan on")
-    ap.add_argument("--kappa", type=float, default=1.0, help="risk_aware_pessimistic's kappa (evaluate.yaml's)")
-    ap.add_argument("--trials", type=int, default=40)
-    ap.add_argument("--seed", type=int, default=30000)
-    a = ap.parse_args(argv)
-    if a.trials < 1:
-        ap.error(f"--trials must be >= 1, got {a.trials}")
-    return a
+    ap = cable_contact.path_parser(__doc__.splitlines()[0], "configs/stairwell_wide.yaml", "under")
+    return cable_contact.checked(ap, argv)
 
 
 class _Watch:
