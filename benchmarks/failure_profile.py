@@ -253,7 +253,7 @@ CHANNELS: dict[str, dict[str, object]] = {
                    "disturbances.turbulence_gap": 0.0, "disturbances.tether_sway": 0.0},
     "localisation": {"disturbances.loc_noise_base": 0.0, "disturbances.loc_noise_vis": 0.0,
                      "disturbances.loc_noise_range": 0.0, "disturbances.vel_noise": 0.0,
-                     "disturbances.loc_latency": 0.0},
+                     "disturbances.loc_latency": 0.0, "disturbances.loc_tether_bias": 0.0},
     "wake": {"wake.fraction": 0.0},
     "snags": {"disturbances.snag_rate": 0.0},
     "cable": {"tether.enabled": False},

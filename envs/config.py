@@ -432,6 +432,14 @@ class DisturbanceConfig:
     angle and the IMU): ~2.5 deg of cable-angle jitter at 2.7 m; the tether-angle bias of the simulated
     cable is separate. Status: kept from the failure-profile tuning (0.04 -> 0.12 in cfcb5f7); within
     0.05-0.2 m."""
+    loc_tether_bias: float = 1.0
+    """Share [-] of the tether-angle estimate's error (the simulated cable's exit direction times the straight
+    distance, minus the true position) that reaches the fused position estimate, times the occlusion 1 - v:
+    1 = an estimator with nothing but the cable angle once the camera loses the UAV (no onboard odometry, no
+    model of the cable's contacts), what the simulator assumed until 2026-12-24 without a setting; 0 switches
+    the channel off (the ablation's ``localisation`` channel). Status: modelling assumption, to be reasoned
+    in the localisation's second pass (docs/simulator.md); plausible 0.3-1 (IMU or optical-flow aiding, or a
+    contact-aware cable model, leans on the angle less). Must be in [0, 1]."""
     rail_clutter: float = 0.15
     """Margin [m] by which railings occlude the UAV from the camera's tracker (0 = bare bars): one UAV radius,
     so a bar across the UAV's silhouette breaks the segmentation. Status: kept from the failure-profile
@@ -772,6 +780,7 @@ def validate(cfg: StairConfig) -> StairConfig:
         _check(v >= 0, f"disturbances.{f.name}", "must be >= 0", v)
     for k in ("wall_scale", "gap_scale", "turbulence_tau", "loc_tau", "snag_hold", "snag_slip"):
         _check(getattr(d, k) > 0, f"disturbances.{k}", "must be > 0", getattr(d, k))
+    _check(d.loc_tether_bias <= 1, "disturbances.loc_tether_bias", "must be in [0, 1]", d.loc_tether_bias)
     _check(s.reference_max_accel > 0, "sim.reference_max_accel", "must be > 0", s.reference_max_accel)
     w = cfg.wake
     _check(w.fraction >= 0, "wake.fraction", "must be >= 0 (0 switches the wake off)", w.fraction)

@@ -147,7 +147,7 @@ class Disturbances:
             Error [m] of the tether-angle estimate of the simulated cable
             (:meth:`envs.tether.Tether.angle_estimate` minus the true position). The fused
             estimate leans on the tether as far as the camera is occluded, so its bias is
-            ``(1 - visibility) tether_error``. None: no tether, no bias.
+            ``(1 - visibility) loc_tether_bias tether_error``. None: no tether, no bias.
         wake : float
             Unsteady thrust [fraction of the hover thrust] from the vehicle's own wash met
             again (:meth:`envs.wake.Wake.thrust_fraction`); added to the turbulent force's
@@ -177,7 +177,8 @@ class Disturbances:
         self._loc = (b * q[0] + s * z[9], b * q[1] + s * z[10], b * q[2] + s * z[11])
         if tether_error is not None:
             ex, ey, ez = tether_error
-            self._bias = ((1.0 - vis) * ex, (1.0 - vis) * ey, (1.0 - vis) * ez)
+            w = (1.0 - vis) * c.loc_tether_bias
+            self._bias = (w * ex, w * ey, w * ez)
         vn = c.vel_noise
         vel_err = (0.0 + vn * z[12], 0.0 + vn * z[13], 0.0 + vn * z[14])
         k = c.tether_pull * tether_length

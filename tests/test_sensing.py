@@ -69,3 +69,23 @@ def test_camera_line_of_sight_follows_the_geometry(staircase):
     grid_v = np.array([vis_grid[tuple(c)] for c in cells])
     assert (sim_v < 0.5).mean() > 0.2  # the camera is occluded from much of the stairwell
     assert np.abs(sim_v - grid_v).mean() < 0.1
+
+
+def test_tether_bias_scales_with_occlusion_and_its_setting(tmp_path):
+    """The fused estimate's tether-angle bias is (1 - v) x loc_tether_bias x the estimate's
+    error; loc_tether_bias 0 switches it off, and outside [0, 1] it is refused by name."""
+    from dataclasses import replace
+
+    from envs.config import ConfigError, DisturbanceConfig
+    from envs.disturbances import Disturbances
+
+    err = (1.2, -0.4, 0.3)
+    for share in (1.0, 0.5, 0.0):
+        d = Disturbances(replace(DisturbanceConfig(), loc_tether_bias=share), 1.0, 0.15, np.random.default_rng(0))
+        for vis in (0.0, 0.25, 1.0):
+            d.step(0.02, 1.0, 4.0, vis, 2.0, (0.0, 0.0, 1.0), tether_error=err)
+            np.testing.assert_allclose(d.bias, (1 - vis) * share * np.asarray(err), atol=1e-15)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("disturbances:\n  loc_tether_bias: 1.5\n")
+    with pytest.raises(ConfigError, match="disturbances.loc_tether_bias"):
+        envs.load_config(resolve("configs/staircase.yaml"), overlay=bad)
