@@ -434,7 +434,8 @@ class DisturbanceConfig:
     0.05-0.2 m."""
     loc_tether_bias: float = 1.0
     """Share [-] of the tether-angle estimate's error (the simulated cable's exit direction times the straight
-    distance, minus the true position) that reaches the fused position estimate, times the occlusion 1 - v:
+    distance, minus the true position) that the fused position estimate settles on, times the occlusion 1 - v
+    (it follows it with the estimator's lag ``loc_tau``):
     1 = an estimator with nothing but the cable angle once the camera loses the UAV (no onboard odometry, no
     model of the cable's contacts), what the simulator assumed until 2026-12-24 without a setting; 0 switches
     the channel off (the ablation's ``localisation`` channel). Status: modelling assumption, to be reasoned
@@ -450,7 +451,8 @@ class DisturbanceConfig:
     failure-profile tuning (new in cfcb5f7); within 0.005-0.03 m/m (exit-angle sensing of 0.3-2 deg)."""
     loc_tau: float = 0.3
     """Correlation time [s] of the localisation error: the smoothing of a tracker and filter fed at 30 fps
-    (~10 frames), so an error persists over many control steps. Status: estimate (first simulator),
+    (~10 frames), so an error persists over many control steps; also the lag with which the estimate follows
+    the tether-angle bias (``loc_tether_bias``). Status: estimate (first simulator),
     plausible 0.1-1 s."""
     loc_latency: float = 0.1
     """Age [s] of the position fix the controller sees (rounded to control steps): the ground robot's camera

@@ -147,7 +147,8 @@ class Disturbances:
             Error [m] of the tether-angle estimate of the simulated cable
             (:meth:`envs.tether.Tether.angle_estimate` minus the true position). The fused
             estimate leans on the tether as far as the camera is occluded, so its bias is
-            ``(1 - visibility) loc_tether_bias tether_error``. None: no tether, no bias.
+            ``(1 - visibility) loc_tether_bias tether_error``, followed with a first-order lag
+            of time constant ``loc_tau`` (the estimator's smoothing). None: no tether, no bias.
         wake : float
             Unsteady thrust [fraction of the hover thrust] from the vehicle's own wash met
             again (:meth:`envs.wake.Wake.thrust_fraction`); added to the turbulent force's
@@ -176,9 +177,14 @@ class Disturbances:
         q = self._loc
         self._loc = (b * q[0] + s * z[9], b * q[1] + s * z[10], b * q[2] + s * z[11])
         if tether_error is not None:
+            # The estimator follows the cable angle's error with its own smoothing: a
+            # first-order lag of time constant loc_tau towards (1 - v) share x the error,
+            # so a bias that comes and goes within a fraction of a second is smoothed out
+            # and one that lasts (a hover behind a wrapped cable, out of view) goes through.
             ex, ey, ez = tether_error
-            w = (1.0 - vis) * c.loc_tether_bias
-            self._bias = (w * ex, w * ey, w * ez)
+            w = (1.0 - vis) * c.loc_tether_bias * (1.0 - b)
+            e = self._bias
+            self._bias = (b * e[0] + w * ex, b * e[1] + w * ey, b * e[2] + w * ez)
         vn = c.vel_noise
         vel_err = (0.0 + vn * z[12], 0.0 + vn * z[13], 0.0 + vn * z[14])
         k = c.tether_pull * tether_length

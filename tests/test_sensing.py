@@ -72,19 +72,33 @@ def test_camera_line_of_sight_follows_the_geometry(staircase):
 
 
 def test_tether_bias_scales_with_occlusion_and_its_setting(tmp_path):
-    """The fused estimate's tether-angle bias is (1 - v) x loc_tether_bias x the estimate's
-    error; loc_tether_bias 0 switches it off, and outside [0, 1] it is refused by name."""
+    """The fused estimate's tether-angle bias follows (1 - v) x loc_tether_bias x the
+    estimate's error with a first-order lag of time constant loc_tau; loc_tether_bias 0
+    switches it off, and outside [0, 1] it is refused by name."""
     from dataclasses import replace
 
     from envs.config import ConfigError, DisturbanceConfig
     from envs.disturbances import Disturbances
 
-    err = (1.2, -0.4, 0.3)
+    err = np.array((1.2, -0.4, 0.3))
+    cfg = DisturbanceConfig()
+    dt = 1 / 48
+    b = np.exp(-dt / cfg.loc_tau)
     for share in (1.0, 0.5, 0.0):
-        d = Disturbances(replace(DisturbanceConfig(), loc_tether_bias=share), 1.0, 0.15, np.random.default_rng(0))
         for vis in (0.0, 0.25, 1.0):
-            d.step(0.02, 1.0, 4.0, vis, 2.0, (0.0, 0.0, 1.0), tether_error=err)
-            np.testing.assert_allclose(d.bias, (1 - vis) * share * np.asarray(err), atol=1e-15)
+            d = Disturbances(replace(cfg, loc_tether_bias=share), 1.0, 0.15, np.random.default_rng(0))
+            target = (1 - vis) * share * err
+            d.step(dt, 1.0, 4.0, vis, 2.0, (0.0, 0.0, 1.0), tether_error=tuple(err))
+            np.testing.assert_allclose(d.bias, (1 - b) * target, atol=1e-15)  # one step of the lag
+            for _ in range(int(10 * cfg.loc_tau / dt)):  # ten time constants: there
+                d.step(dt, 1.0, 4.0, vis, 2.0, (0.0, 0.0, 1.0), tether_error=tuple(err))
+            np.testing.assert_allclose(d.bias, target, atol=1e-4 * np.abs(err).max())
+    # a bias that lasts one step is mostly smoothed out; back in view it decays
+    d = Disturbances(cfg, 1.0, 0.15, np.random.default_rng(0))
+    d.step(dt, 1.0, 4.0, 0.0, 2.0, (0.0, 0.0, 1.0), tether_error=tuple(err))
+    assert np.abs(d.bias).max() < 0.1 * np.abs(err).max()
+    d.step(dt, 1.0, 4.0, 1.0, 2.0, (0.0, 0.0, 1.0), tether_error=(0.0, 0.0, 0.0))
+    np.testing.assert_allclose(d.bias, b * (1 - b) * err, atol=1e-15)
     bad = tmp_path / "bad.yaml"
     bad.write_text("disturbances:\n  loc_tether_bias: 1.5\n")
     with pytest.raises(ConfigError, match="disturbances.loc_tether_bias"):
