@@ -53,9 +53,15 @@ scene:
     anchor: [0.375, 1.875, 4.375]
     camera: [0.875, 2.125, 5.375]
   poi: [1.0, 2.0, 3.2]          # sensor insertion point between the level-2 railings
-  viewpoints:                   # the paper's two good viewpoints (world, m); snapped to cells
-    red: [2.125, 0.625, 2.375]  # between the railings: above flight A, under flight C
-    green: [2.125, 2.125, 2.625]  # the open middle of the stair well
+  # The paper's two good viewpoints (world, m; snapped to cells). Placed by the paper's
+  # account of them (Sec. V.B): each sees the point of interest, the ground robot's camera
+  # sees it, and a taut tether reaches it from the anchor with no contact ("no contact points
+  # are formed in either cases"). Checked by `python studies/scene_check.py`. Until 2026-12-24
+  # they sat at red (2.125, 0.625, 2.375) and green (2.125, 2.125, 2.625), which meet none
+  # (red) or one (green) of the three; these are the nearest cells that meet all three.
+  viewpoints:
+    red: [2.625, 1.375, 3.375]    # between the railings: beside and under flight C, above flight A
+    green: [2.625, 2.125, 3.375]  # the open middle of the stair well
   start: [0.625, 2.125, 4.625]  # UAV initial position (above the robot)
   goal: green                   # default goal: a viewpoint name or [x, y, z]
 

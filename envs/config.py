@@ -379,19 +379,19 @@ class TetherConfig:
 
 @dataclass(frozen=True)
 class DisturbanceConfig:
-    turbulence_level: float = 1.25
+    turbulence_level: float = 2.0
     """The one global difficulty knob [-]: a factor on every ambient turbulent force and torque (free air,
     wall, gap, and the gusts' tug on the cable; not on the vehicle's own wake, envs/wake.py); how gusty
     the stairwell is (ventilation, stack effect). Set once, from ``python benchmarks/knob_sweep.py --levels
-    0.75 1 1.25 1.5 1.75 2 2.5 --trials 60`` (the reference viewpoint paths, seeds 0-59), as the lowest level
-    at which both good paths fail in the range the paper saw for good paths (20-80%): 0.75 -> green 0.17,
-    red 0.28; 1 -> 0.07, 0.42; 1.25 -> 0.22, 0.38; 1.5 -> 0.20, 0.48; 1.75 -> 0.25, 0.63; 2 -> 0.32, 0.72;
-    2.5 -> 0.60, 0.77 (docs/simulator.md). Every factor's effect is then measured, not set. At 1.25 the
-    free-air std is 0.019 m g (0.18 N), inside the 0.005-0.03 estimated for a still stairwell: with the
-    vehicle's own wake modelled the stairwell need not be gustier than the base estimates (until issue 27
-    the knob was 3.25, 0.048 m g)."""
+    1 1.25 1.5 1.75 2 2.5 --trials 60`` (the reference viewpoint paths, seeds 0-59), as the lowest level
+    at which both good paths fail in the range the paper saw for good paths (20-80%). On the simulator
+    with working ray tests and the viewpoints of 2026-12-24: 1 -> green 0.05, red 0.48; 1.25 -> 0.05,
+    0.48; 1.5 -> 0.13, 0.48; 1.75 -> 0.17, 0.48; 2 -> 0.30, 0.70; 2.5 -> 0.43, 0.70 (docs/simulator.md).
+    Every factor's effect is then measured, not set. At 2 the free-air std is 0.03 m g (0.29 N), the top
+    of the 0.005-0.03 estimated for a stairwell (until the ray fix the knob was 1.25, before issue 27
+    3.25)."""
     turbulence_base: float = 0.015
-    """Turbulent force std in free air [fraction of m g]: 0.15 N (0.18 N at level 1.25), ~1.5% thrust
+    """Turbulent force std in free air [fraction of m g]: 0.15 N (0.29 N at level 2), ~1.5% thrust
     unsteadiness plus draughts (a 0.3 m/s gust on 0.15-0.5 N s/m of rotor drag: 0.05-0.15 N). Status: kept
     from the failure-profile tuning (first simulator's value, confirmed in cfcb5f7); within a plausible
     0.005-0.03."""
@@ -429,22 +429,29 @@ class DisturbanceConfig:
     is worse (2-6 cm). Status: estimate (first simulator), on the optimistic side of 0.005-0.05 m."""
     loc_noise_vis: float = 0.12
     """Extra localisation noise std [m] when the UAV is fully occluded (the estimate falls back on the tether
-    angle and the IMU): ~2.5 deg of cable-angle jitter at 2.7 m; the tether-angle bias of the simulated
-    cable is separate. Status: kept from the failure-profile tuning (0.04 -> 0.12 in cfcb5f7); within
-    0.05-0.2 m."""
+    angle and the IMU): ~2.5 deg of cable-angle jitter at 2.7 m (a 0.5 deg exit-angle encoder plus ~2 deg of
+    a light cable's own sway in the rotor wash and draughts); the tether-angle bias of the simulated cable
+    is separate. Status: estimate. The value was set in cfcb5f7 by failure-profile tuning while the ray
+    defect kept the channel dead (it never acted before 2026-12-24); the reasoning above stands on its own
+    and the value is kept, not re-tuned, within a plausible 0.05-0.2 m."""
     loc_tether_bias: float = 1.0
     """Share [-] of the tether-angle estimate's error (the simulated cable's exit direction times the straight
     distance, minus the true position) that the fused position estimate settles on, times the occlusion 1 - v
-    (it follows it with the estimator's lag ``loc_tau``):
-    1 = an estimator with nothing but the cable angle once the camera loses the UAV (no onboard odometry, no
-    model of the cable's contacts), what the simulator assumed until 2026-12-24 without a setting; 0 switches
-    the channel off (the ablation's ``localisation`` channel). Status: modelling assumption, to be reasoned
-    in the localisation's second pass (docs/simulator.md); plausible 0.3-1 (IMU or optical-flow aiding, or a
-    contact-aware cable model, leans on the angle less). Must be in [0, 1]."""
+    (it follows it with the estimator's lag ``loc_tau``). 1: once the camera loses the UAV the cable angle
+    is the only absolute position the system has (the paper's platform localises from the ground robot's
+    camera and the tether; no onboard odometry or contact model of the cable). An IMU measures acceleration
+    and cannot remove a constant offset, so a filter settles on a lasting bias; the lag smooths one that
+    comes and goes faster than ``loc_tau``. 0 switches the channel off (the ablation's ``localisation``
+    channel). Status: modelling assumption, settled in the second pass (docs/simulator.md), not set from
+    any failure rate; plausible 0.3-1 (optical-flow aiding or a contact-aware cable model would lean on the
+    angle less). Must be in [0, 1]."""
     rail_clutter: float = 0.15
     """Margin [m] by which railings occlude the UAV from the camera's tracker (0 = bare bars): one UAV radius,
-    so a bar across the UAV's silhouette breaks the segmentation. Status: kept from the failure-profile
-    tuning (new in cfcb5f7); geometric, plausible 0 (a tracker robust to thin bars) to 0.15 m."""
+    so a bar that crosses the UAV's silhouette (its line of sight passes within a radius of the bar)
+    counts as hiding it; a silhouette tracker loses a target cut by a bar. Status: geometric estimate; set
+    in cfcb5f7 while the ray defect kept it dead, kept on that reasoning, not re-tuned; plausible 0 (a
+    tracker robust to thin bars) to 0.15 m. On the old red route's last two states it made 0.86 / 0.00 of
+    0.86 / 0.29 (docs/simulator.md); the reference routes of 2026-12-24 are in full view."""
     loc_noise_range: float = 0.01
     """Extra localisation noise std [m] per metre of paid-out tether (position = exit angles x length, so 0.01
     rad = 0.6 deg of angle error is 1 cm per metre), added at any visibility. Status: kept from the

@@ -1,25 +1,24 @@
 """Reference paths to the paper's two viewpoints (Sec. V.B), as cell lists of the default grid.
 
-``good`` paths are what a risk-aware plan looks like: pass over the level-2 railing with
-clearance, cross the open middle at >= 2 cells from any occupied cell and only then
-descend; ``direct`` paths are the shortest lattice paths (what a distance-only planner
-flies): they clip the inflated railing, hug it on the way down and (red) squeeze under
-flight C next to the stair. Found offline by a clearance/visibility-weighted Dijkstra on
-the grid of ``configs/staircase.yaml`` (red then straightened by hand: a level first leg,
-fewer 45-degree turns) and frozen here, so that benchmarks and tests fly
-the same cells; :func:`reference_paths` checks them against the grid it is given.
+``good`` paths are what the paper's planner flies: the exact tether-aware search
+(``planners.RiskAwarePlanner``, ``traverse="exact"``) on the paper's hand-set curves
+(``risk.paper_elements``), from the start cell to each viewpoint of ``configs/staircase.yaml``.
+``direct`` paths are the shortest lattice paths (``planners.ShortestPathPlanner``: what a
+distance-only planner flies). Computed once on that scene (2026-12-24, with the viewpoints
+placed where the paper's account puts them: seen by the camera, in the anchor's sight, seeing
+the point of interest) and frozen here, so that benchmarks and tests fly the same cells when
+the planners change; :func:`reference_paths` checks them against the grid it is given.
 
 =============  ======  =====================================================================
 name           states  route
 =============  ======  =====================================================================
-red            17      level over the railing and across the well to x = 2.6 m, down the
-                       well's far side (>= 2 cells from anything), then under flight C to
-                       the red viewpoint
-red_direct     11      over the railing corner and straight down its inner face
-green          11      level over the railing, a 45-degree descent out to the middle, then
-                       straight down (the paper's compromise: one pass at 1.4 cells from the
-                       rail, otherwise >= 2 cells; two 45-degree turns)
-green_direct   10      over the railing corner, down along its inner face to green
+red            13      up one cell over the robot, level across the level-2 railing and the
+                       well's near half, then down the well's far side to the red viewpoint
+                       beside flight C (hand-set risk 0.839)
+red_direct     9       level over the railing, then straight down and across (0.902)
+green          12      the red route's first ten states, then down into the open middle
+                       (0.776)
+green_direct   9       level over the railing, then straight down to green (0.858)
 =============  ======  =====================================================================
 """
 
@@ -31,15 +30,14 @@ from .scene import Scene
 __all__ = ["REFERENCE_PATHS", "reference_paths"]
 
 REFERENCE_PATHS: dict[str, tuple[tuple[int, int, int], ...]] = {
-    "red": ((2, 8, 18), (3, 8, 18), (4, 8, 18), (5, 8, 18), (6, 8, 18), (7, 8, 18), (8, 8, 18), (9, 8, 18),
-            (10, 8, 17), (10, 8, 16), (10, 8, 15), (10, 7, 14), (10, 6, 13), (10, 5, 12), (9, 4, 11), (8, 3, 10),
-            (8, 2, 9)),
-    "red_direct": ((2, 8, 18), (3, 8, 18), (4, 8, 17), (5, 7, 16), (5, 7, 15), (5, 7, 14), (6, 6, 13), (7, 5, 12),
-                   (8, 4, 11), (8, 3, 10), (8, 2, 9)),
-    "green": ((2, 8, 18), (3, 8, 18), (4, 8, 18), (5, 8, 17), (6, 8, 16), (7, 8, 15), (8, 8, 14), (8, 8, 13),
-              (8, 8, 12), (8, 8, 11), (8, 8, 10)),
-    "green_direct": ((2, 8, 18), (3, 8, 18), (4, 8, 17), (5, 8, 16), (5, 8, 15), (5, 8, 14), (6, 8, 13), (6, 8, 12),
-                     (7, 8, 11), (8, 8, 10)),
+    "red": ((2, 8, 18), (3, 9, 19), (4, 9, 19), (5, 9, 19), (6, 9, 19), (7, 9, 19), (8, 9, 18), (9, 9, 17),
+            (10, 9, 16), (11, 8, 15), (11, 7, 14), (10, 6, 13), (10, 5, 13)),
+    "red_direct": ((2, 8, 18), (3, 8, 18), (4, 8, 18), (5, 8, 18), (6, 8, 17), (7, 8, 16), (8, 7, 15), (9, 6, 14),
+                   (10, 5, 13)),
+    "green": ((2, 8, 18), (3, 9, 19), (4, 9, 19), (5, 9, 19), (6, 9, 19), (7, 9, 19), (8, 9, 18), (9, 9, 17),
+              (10, 9, 16), (11, 8, 15), (11, 8, 14), (10, 8, 13)),
+    "green_direct": ((2, 8, 18), (3, 8, 18), (4, 8, 18), (5, 8, 18), (6, 8, 17), (7, 8, 16), (8, 8, 15), (9, 8, 14),
+                     (10, 8, 13)),
 }
 """Frozen reference paths (cells of the default grid), from the start cell to a viewpoint."""
 
