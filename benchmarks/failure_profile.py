@@ -157,11 +157,13 @@ def _families(scene: Scene) -> dict[str, list[tuple[str, list]]]:
         level(f"L={t:.0f}m", [Y] * 4, Want(all=(*OPEN, ("tether_length", t - 0.4, t + 0.4)), tether_target=t))
         for t in (1.0, 2.0, 3.0)
     ]
-    # Contacts: a straight 5-state line, away from walls, with 0 / 1 taut-tether contacts (two
-    # contacts only occur next to walls on this grid, which would confound distance).
+    # Contacts: a straight 5-state line, away from walls and in the camera's full view, with 0 / 1
+    # taut-tether contacts (two contacts only occur next to walls on this grid, which would
+    # confound distance; an occluded line would confound visibility, which acts since the ray
+    # fix of 2026-12-24: the first c=1 line found then was fully occluded).
     fam["contacts"] = [
         level(f"c={c}", [[Y] * 4, [X] * 4, [(0, 0, -1)] * 4],
-              Want(all=(("distance", 0.35, 9.0), ("tether_contacts", c, c)), tether_target=2.5))
+              Want(all=(("distance", 0.35, 9.0), ("visibility", 1.0, 1.0), ("tether_contacts", c, c)), tether_target=2.5))
         for c in (0, 1)
     ]
     # Visibility: in full view, partly and fully occluded, away from walls, each with the
