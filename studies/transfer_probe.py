@@ -52,7 +52,9 @@ import risk.decomposed_fit as F  # noqa: E402
 from training import config as C  # noqa: E402
 from training.collect_trials import fly_paths, resolve  # noqa: E402
 from training.fit_risk import FitConfig, input_rows, load_plans, split_trials, trial_batch  # noqa: E402
-from training.metrics import brier, ci_gap, ece, wilson_interval  # noqa: E402
+from planned_floor import right  # noqa: E402
+from training.evaluate import CALIBRATION_TOLERANCE  # noqa: E402
+from training.metrics import brier, ece  # noqa: E402
 from training.shards import Trials, load_trials  # noqa: E402
 
 VARIANTS = ("control", "angle", "bias", "wrapped")
@@ -193,7 +195,7 @@ def score_planned(m, variant, names, model_file, files) -> list[dict]:
             c = np.asarray(path)
             pred = float(risk.path_risk(m.risk(rf(risk.path_features(ctx, c), c))))
             obs = observed.get((task, meth), [])
-            within = [abs(ci_gap(pred, tuple(float(v) for v in wilson_interval(k, n)))) <= 0.03 for k, n in obs]
+            within = [right(pred, k, n, CALIBRATION_TOLERANCE) for k, n in obs]
             out.append({"task": task, "method": meth, "states": len(c), "predicted": pred,
                         "observed": [k / n for k, n in obs], "within": within})
     return out
