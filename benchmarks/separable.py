@@ -17,6 +17,16 @@ flown path of either file (most successes over trials, ties to more trials) with
     python benchmarks/separable.py runs/refine/rounds.json [more rounds.json ...]
         --results runs/evaluate/results.json [--baseline additive] [--trials 200]
 
+Per task it also splits each evaluated planner path's failures at its last state, the stop
+at the viewpoint that every route to the task must make, from those before it
+(``results.json``'s ``failed_states``): ``stop`` lists, per planner, the share of trials lost
+before the stop and the stop's own failure rate among the trials that reach it, with its
+Wilson CI; ``stop_bound`` is the success of a route that lost nothing before the stop and
+stopped as well as the best stop seen (1 - the lowest stop rate), and
+``stop_bound_reaches_needed`` whether even that would clear ``needed_success``. When the
+stop dominates every route's failures, no choice of approach can separate one planner from
+another.
+
 Several ``rounds.json`` (refine runs on other models of the same scene) pool their routes: a
 route is a route whatever model chose it. A path flown by more than one of them (same cells)
 counts once, with its most-trials row.
@@ -93,6 +103,28 @@ def needed_success(baseline_successes: int, baseline_trials: int, trials: int) -
     return None if len(ok) == 0 else float(k[ok[0]] / trials)
 
 
+def stop_split(methods: dict) -> list[dict]:
+    """Per evaluated planner path of one task (a row with ``path`` and ``failed_states``):
+    ``before_stop`` (share of all trials failing before the last state), ``stop_failures``
+    of ``stop_reached`` trials reaching it, ``stop_rate`` and its Wilson 95% ``stop_ci``."""
+    out = []
+    for m, row in methods.items():
+        if "path" not in row or row.get("predicted_risk") is None or "failed_states" not in row:
+            continue
+        n, last = int(row["trials"]), len(row["path"]) - 1
+        states = [int(i) for i in row["failed_states"]]
+        if len(states) != n - int(row["successes"]) or any(not 0 <= i <= last for i in states):
+            raise ValueError(f"method {m!r}: failed_states must hold one state index in 0..{last} per failed trial "
+                             f"({n - int(row['successes'])}), got {len(states)} entries")
+        at_stop = sum(i == last for i in states)
+        reached = n - (len(states) - at_stop)
+        ci = [float(x) for x in wilson_interval(at_stop, reached)] if reached else None
+        out.append({"method": m, "states": last + 1, "before_stop": (len(states) - at_stop) / n,
+                    "stop_failures": at_stop, "stop_reached": reached,
+                    "stop_rate": at_stop / reached if reached else None, "stop_ci": ci})
+    return out
+
+
 def main(argv: list[str] | None = None) -> list[dict]:
     a = parse(argv)
     rounds = [row for f in a.rounds for row in _read(Path(f))]
@@ -119,6 +151,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
                    "best_trials": best["trials"],
                    "best_ci": [float(x) for x in success_ci(best["successes"], best["trials"])],
                    "any_reaches_needed": need is not None and any(p["successes"] / p["trials"] >= need for p in flown)}
+            stops = stop_split(methods)
+            rates = [x["stop_rate"] for x in stops if x["stop_rate"] is not None]
+            bound = 1.0 - min(rates) if rates else None
+            row |= {"stop": stops, "stop_bound": bound,
+                    "stop_bound_reaches_needed": None if bound is None else (need is not None and bound >= need)}
             print(json.dumps(row))
             out.append(row)
     except (KeyError, TypeError, AttributeError) as e:

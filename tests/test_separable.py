@@ -102,3 +102,37 @@ def test_a_task_with_no_flown_path_is_named(tmp_path):
     r, e = _files(tmp_path, [], {"green": {"additive": _method(160, path=False)}})
     with pytest.raises(ValueError, match="task 'green': no flown path on record"):
         separable.main(_argv(r, e))
+
+
+def test_stop_split_counts_the_last_state_apart_and_bounds_every_route(tmp_path):
+    """Failures at a path's last state are the stop's; the bound is one minus the lowest stop
+    rate, and it is compared with the success a separated route would need."""
+    def m(successes, failed_states, states=5):
+        d = _method(successes)
+        d["path"], d["failed_states"] = [[0, 0, i] for i in range(states)], failed_states
+        return d
+
+    # additive: 10 fail before the stop, 40 of the 190 reaching it fail there; shortest: 30 of 200 at the stop
+    tasks = {"green": {"additive": m(150, [1] * 10 + [4] * 40), "shortest": m(170, [2] * 0 + [4] * 30),
+                       "rl": _method(190, path=False)}}
+    (row,) = separable.main(_argv(*_files(tmp_path, [], tasks)))
+    by = {x["method"]: x for x in row["stop"]}
+    assert set(by) == {"additive", "shortest"}
+    assert by["additive"]["before_stop"] == pytest.approx(0.05)
+    assert (by["additive"]["stop_failures"], by["additive"]["stop_reached"]) == (40, 190)
+    assert by["additive"]["stop_rate"] == pytest.approx(40 / 190)
+    lo, hi = by["additive"]["stop_ci"]
+    assert lo < 40 / 190 < hi
+    assert row["stop_bound"] == pytest.approx(1 - 30 / 200)
+    assert row["stop_bound_reaches_needed"] is (row["needed_success"] is not None and 0.85 >= row["needed_success"])
+    (row,) = separable.main(_argv(*_files(tmp_path, [], {"green": {"additive": m(150, [0] * 50)}})))
+    assert row["stop"][0]["stop_reached"] == 150 and row["stop"][0]["stop_rate"] == 0.0
+    lost = {"green": {"additive": m(0, [2] * 200)}}  # nobody reaches the stop: no rate, no bound
+    (row,) = separable.main(_argv(*_files(tmp_path, [], lost)))
+    assert row["stop"][0]["stop_rate"] is None and row["stop"][0]["stop_ci"] is None and row["stop_bound"] is None
+    bad = {"green": {"additive": m(150, [1] * 10)}}  # 50 failures, 10 states listed
+    with pytest.raises(ValueError, match="one state index"):
+        separable.main(_argv(*_files(tmp_path, [], bad)))
+    bad = {"green": {"additive": m(150, [9] * 50)}}
+    with pytest.raises(ValueError, match="0..4"):
+        separable.main(_argv(*_files(tmp_path, [], bad)))
