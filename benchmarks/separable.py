@@ -112,7 +112,13 @@ def stop_split(methods: dict) -> list[dict]:
         if "path" not in row or row.get("predicted_risk") is None or "failed_states" not in row:
             continue
         n, last = int(row["trials"]), len(row["path"]) - 1
-        states = [int(i) for i in row["failed_states"]]
+        if n < 1 or last < 0:
+            raise ValueError(f"method {m!r}: needs trials >= 1 and a path of at least one state, got {n} and {last + 1}")
+        try:
+            states = [int(i) for i in row["failed_states"]]
+        except (TypeError, ValueError):
+            raise ValueError(f"method {m!r}: failed_states must be state indices, got "
+                             f"{str(row['failed_states'])[:60]}") from None
         if len(states) != n - int(row["successes"]) or any(not 0 <= i <= last for i in states):
             raise ValueError(f"method {m!r}: failed_states must hold one state index in 0..{last} per failed trial "
                              f"({n - int(row['successes'])}), got {len(states)} entries")

@@ -136,3 +136,6 @@ def test_stop_split_counts_the_last_state_apart_and_bounds_every_route(tmp_path)
     bad = {"green": {"additive": m(150, [9] * 50)}}
     with pytest.raises(ValueError, match="0..4"):
         separable.main(_argv(*_files(tmp_path, [], bad)))
+    bad = {"green": {"additive": m(150, ["x"] * 50)}}
+    with pytest.raises(ValueError, match="must be state indices"):
+        separable.main(_argv(*_files(tmp_path, [], bad)))
