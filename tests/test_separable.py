@@ -113,7 +113,7 @@ def test_stop_split_counts_the_last_state_apart_and_bounds_every_route(tmp_path)
         return d
 
     # additive: 10 fail before the stop, 40 of the 190 reaching it fail there; shortest: 30 of 200 at the stop
-    tasks = {"green": {"additive": m(150, [1] * 10 + [4] * 40), "shortest": m(170, [2] * 0 + [4] * 30),
+    tasks = {"green": {"additive": m(150, [1] * 10 + [4] * 40), "shortest": m(170, [4] * 30),
                        "rl": _method(190, path=False)}}
     (row,) = separable.main(_argv(*_files(tmp_path, [], tasks)))
     by = {x["method"]: x for x in row["stop"]}
@@ -124,12 +124,18 @@ def test_stop_split_counts_the_last_state_apart_and_bounds_every_route(tmp_path)
     lo, hi = by["additive"]["stop_ci"]
     assert lo < 40 / 190 < hi
     assert row["stop_bound"] == pytest.approx(1 - 30 / 200)
-    assert row["stop_bound_reaches_needed"] is (row["needed_success"] is not None and 0.85 >= row["needed_success"])
+    need = separable.needed_success(150, 200, 200)
+    assert row["needed_success"] == need and 0.85 < need  # a stop failing 0.15 leaves too little
+    assert row["stop_bound_reaches_needed"] is False
+    clean = {"green": {"additive": m(150, [4] * 50), "shortest": m(199, [4])}}  # a near-perfect stop seen once
+    (row,) = separable.main(_argv(*_files(tmp_path, [], clean)))
+    assert row["stop_bound"] == pytest.approx(0.995) and row["stop_bound_reaches_needed"] is True
     (row,) = separable.main(_argv(*_files(tmp_path, [], {"green": {"additive": m(150, [0] * 50)}})))
     assert row["stop"][0]["stop_reached"] == 150 and row["stop"][0]["stop_rate"] == 0.0
     lost = {"green": {"additive": m(0, [2] * 200)}}  # nobody reaches the stop: no rate, no bound
     (row,) = separable.main(_argv(*_files(tmp_path, [], lost)))
     assert row["stop"][0]["stop_rate"] is None and row["stop"][0]["stop_ci"] is None and row["stop_bound"] is None
+    assert row["stop_bound_reaches_needed"] is None
     bad = {"green": {"additive": m(150, [1] * 10)}}  # 50 failures, 10 states listed
     with pytest.raises(ValueError, match="one state index"):
         separable.main(_argv(*_files(tmp_path, [], bad)))
