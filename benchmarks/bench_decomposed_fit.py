@@ -76,11 +76,9 @@ def main(argv: list[str] | None = None) -> dict:
     if not (folder / "plan.json").is_file():
         raise ValueError(f"--trials: {folder} is not a collection folder (no plan.json); run python training/fit_risk.py")
     trials, _ = load_trials(folder)
-    is_train, is_val, _ = fit_risk.split_trials(trials, fit_risk.load_plans(folder), cfg.seed, cfg.model.val_fraction)
+    fs = fit_risk.fit_split(cfg, trials, fit_risk.load_plans(folder), fit_risk.extra_trials(cfg))
     names = cfg.feature_names
-    tb, vb = (fit_risk.trial_batch(trials.select(m), cfg.element_causes(), names, fit_risk.input_rows(names, cfg.scene_context()))
-              for m in (is_train, is_val))
-    train, val = path_set(tb, trials.path_id[is_train]), path_set(vb, trials.path_id[is_val])
+    train, val = path_set(fs.train, fs.train_groups), path_set(fs.val, fs.val_groups)
     dcfg = cfg.model.decomposed(cfg.seed)
     fit = fit_decomposed(train, val, names, dcfg)
     out = {"trials": str(folder), "training_rows": len(train.count), "seconds": {k: round(v, 2) for k, v in fit.seconds.items()},

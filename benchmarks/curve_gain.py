@@ -81,11 +81,9 @@ def main(argv: list[str] | None = None) -> dict:
         raise ValueError(f"--trials: {folder} is not a collection folder (no plan.json); run python training/fit_risk.py")
     trials, _ = load_trials(folder)
     plans = fit_risk.load_plans(folder)
-    is_train, is_val, _ = fit_risk.split_trials(trials, plans, cfg.seed, cfg.model.val_fraction)
+    fs = fit_risk.fit_split(cfg, trials, plans, fit_risk.extra_trials(cfg))
     names = cfg.feature_names
-    tb, vb = (fit_risk.trial_batch(trials.select(m), cfg.element_causes(), names, fit_risk.input_rows(names, cfg.scene_context()))
-              for m in (is_train, is_val))
-    res = curve_gains(path_set(tb, trials.path_id[is_train]), path_set(vb, trials.path_id[is_val]), names,
+    res = curve_gains(path_set(fs.train, fs.train_groups), path_set(fs.val, fs.val_groups), names,
                       cfg.model.decomposed(cfg.seed))
     out = {"trials": str(folder), "min_z": cfg.model.min_z, "curves": res}
     print(json.dumps(out))

@@ -69,7 +69,7 @@ from training import atomic
 from training import config as C
 from training.collect_trials import fly_paths, plan_paths, resolve, scene_context, trial_seed
 from training.evaluate import CALIBRATION_TOLERANCE
-from training.fit_risk import FitConfig, model_trials, split_trials, trial_batch
+from training.fit_risk import FitConfig, model_trials, route_ids, split_trials, trial_batch
 from training.metrics import brier, ci_gap, ece, ece_null, per_path
 
 FIT_CONFIG = "configs/fit_risk.yaml"
@@ -225,6 +225,10 @@ def refit(model, model_path: Path) -> dict:
     held-out shares) and ``in_scene``: ECE / Brier on the training scene's held-out eval
     trials of the model and of the refit."""
     cfg = fit_config(model, model_path)
+    if cfg.extra_train:
+        raise ValueError(f"--free-width: the model in {model_path} also trained on {len(cfg.extra_train)} "
+                         "extra_train collection(s); this refit reads its main collection only, so it would not "
+                         "be the model's fit with one more column")
     trials, plans = model_trials(cfg, model, model_path, "--free-width")
     ctx = scene_context(cfg.collect.scene, cfg.collect.physics)
     masks = split_trials(trials, plans, cfg.seed, cfg.model.val_fraction)
@@ -249,7 +253,8 @@ def refit(model, model_path: Path) -> dict:
         new = fit.model
         info["fit"] = {"epochs": fit.epochs, "train_nll": fit.train_nll, "val_nll": fit.val_nll}
     else:  # curves and pair elements: fit_risk's decomposed fit, the free width one more curve
-        dfit = fit_decomposed(path_set(tb, trials.path_id[masks[0]]), path_set(vb, trials.path_id[masks[1]]),
+        routes = route_ids(trials)  # the bootstrap and z-test unit, as in fit_risk's fit
+        dfit = fit_decomposed(path_set(tb, routes[masks[0]]), path_set(vb, routes[masks[1]]),
                               names, m.decomposed(cfg.seed))
         new = dfit.model
         info["fit"] = {"pairs": list(new.pair_names), "val_nll": dfit.val_nll,

@@ -7,7 +7,7 @@ collect:
   # Rebalanced for the decomposable model (issue 28): four times the training paths at half
   # the trials each (3200 trials, 1600 before). Paths, not trials per path, are what the
   # pair elements need (a pair table has up to 16 x 16 cells); the job stays under 15 min.
-  train_paths: 640      # fitting paths, split by path into train / validation
+  train_paths: 480      # fitting paths, split by route into train / validation
   train_trials: 5
   # Held-out paths for calibration (first two: the viewpoints). Many paths, few trials each
   # (issue 28): trials of one path share its features, so with 30 paths a bin of predicted
@@ -24,6 +24,22 @@ collect:
   eval_trials: 10
   max_states: 20
   shard_trials: 100
+# A second training collection in the staircase with the camera boom low (configs/
+# staircase_boom.yaml): in the staircase itself every occluded cell is one the taut tether
+# reaches bent, so its trials cannot tell the visibility element from the tether-bend element
+# (a fit validated on unseen routes put all occlusion risk on the bend, and missed transfer).
+# Its paths only train; the held-out paths stay the staircase's. 480 + 320 training paths
+# (640 before, all in the staircase): the geometry is the same, so the boom's paths teach
+# every other element as well; the job stays under 15 min.
+extra_train:
+  - scene: configs/staircase_boom.yaml
+    out: runs/trials/boom
+    seed: 1             # its own draw of paths and trial seeds (eval paths on its routes are dropped)
+    train_paths: 320
+    train_trials: 5
+    eval_paths: 0
+    max_states: 20
+    shard_trials: 100
 model:
   hidden: 16
   lr: 0.02
@@ -50,3 +66,12 @@ model:
   # miss (2026-12-24), confirmed on a fresh transfer draw (seed 2) and on these trials:
   # docs/learned-risk.md.
   tether_bend: true
+  # Chosen on validation routes of both scenes (2026-12-24, `python studies/setting_choice.py`
+  # over fits at 0.001 / 0.003 / 0.01 / 0.03; docs/learned-risk.md): the largest roughness
+  # penalty within one standard error of the best outcome NLL (0.01: +0.0009 +- 0.0068 nats
+  # per trial over 0.001; 0.03: +0.023 +- 0.013). The bend stays: without it the outcome NLL
+  # is 0.013 +- 0.006 worse at 0.01.
+  smooth: 0.01
+  # The intervals' path over-dispersion: the upper end of its 90% profile-likelihood
+  # interval, not its MLE (5 trials per validation path determine phi poorly).
+  dispersion_confidence: 0.9

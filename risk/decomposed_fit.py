@@ -24,7 +24,8 @@ Steps (EBM's order, :func:`fit_decomposed`):
    *paths* (each member its own multinomial path counts; member 0 is the plain fit when
    ``members`` is 1), each stopped on the same validation paths; then every member is purified
    (:func:`risk.decomposed.purify`); then the path-level over-dispersion on the validation
-   paths (:func:`fit_dispersion`), which widens path intervals by what the features miss.
+   paths (:func:`fit_dispersion`; its MLE, or the upper end of its interval), which widens
+   path intervals by what the features miss.
 
 Every table is log-hazards at knots (h = exp(theta)); a roughness penalty on the hazards
 (second differences along each curve, first differences along each pair axis, per knot
@@ -99,6 +100,10 @@ class DecomposedFitConfig:
     dispersion: bool = True
     """Fit the path-level over-dispersion on the validation paths (:func:`fit_dispersion`),
     so that path intervals cover what the features miss, not only the members' spread."""
+    dispersion_confidence: float | None = None
+    """phi as the upper end of its profile-likelihood interval at this confidence
+    (:func:`dispersion_interval`), for intervals that stay wide enough when phi is poorly
+    determined; None (this default): its maximum-likelihood value."""
     seed: int = 0
 
     def validate(self) -> None:
@@ -114,6 +119,9 @@ class DecomposedFitConfig:
                 raise ValueError(f"model.{k} must be a finite number >= 0, got {v!r}")
         if not (isinstance(self.lr, (int, float)) and 0 < self.lr <= 1):
             raise ValueError(f"model.lr must be in (0, 1], got {self.lr!r}")
+        c = self.dispersion_confidence
+        if c is not None and not (isinstance(c, (int, float)) and not isinstance(c, bool) and 0 < c < 1):
+            raise ValueError(f"model.dispersion_confidence must be in (0, 1) or None, got {c!r}")
 
 
 @dataclass
@@ -563,12 +571,16 @@ def path_gain(before: np.ndarray, after: np.ndarray, trials: float) -> tuple[flo
     return gain, gain / se
 
 
-def fit_dispersion(model: DecomposedRisk, paths: PathSet) -> float:
-    """Maximum-likelihood path-level over-dispersion phi of ``model`` on ``paths``
-    (:func:`dispersion_mle` of each path's failures k of n trials around the model's Eq. 3
-    risk r of the path). phi = 0 is the binomial (the features say all there is); phi > 0
-    measures what they miss, which the bootstrap members cannot show. Fitted on the
-    validation paths."""
+def fit_dispersion(model: DecomposedRisk, paths: PathSet, confidence: float | None = None) -> float:
+    """Path-level over-dispersion phi of ``model`` on ``paths``: each path group's failures k
+    of n trials around the model's Eq. 3 risk r of the path (a group is one unit: a route
+    flown under several path ids counts once, with all its trials). phi = 0 is the binomial
+    (the features say all there is); phi > 0 measures what they miss, which the bootstrap
+    members cannot show. Fitted on the validation paths.
+
+    ``confidence`` None: the maximum-likelihood phi (:func:`dispersion_mle`); else the upper
+    end of its profile-likelihood interval at that confidence (:func:`dispersion_interval`),
+    the largest phi the data do not reject."""
     groups = np.unique(paths.path_group)
     k, n, r = np.zeros(len(groups)), np.zeros(len(groups)), np.zeros(len(groups))
     for i, g in enumerate(groups):
@@ -577,7 +589,9 @@ def fit_dispersion(model: DecomposedRisk, paths: PathSet) -> float:
         k[i] = paths.count[rows & (paths.fail >= 0)].sum()
         p = int(np.flatnonzero(paths.path_group == g)[0])
         r[i] = -np.expm1(-model.hazards(paths.feats[p, : paths.n_states[p]]).sum())
-    return dispersion_mle(k, n, r)
+    if confidence is None:
+        return dispersion_mle(k, n, r)
+    return dispersion_interval(k, n, r, confidence)[1]
 
 
 _PHI_MAX = 0.9
@@ -750,7 +764,7 @@ def fit_decomposed(train: PathSet, val: PathSet, feature_names: Sequence[str], c
         model = DecomposedRisk(names, spec.knots, curves, [(names[a], names[b]) for a, b in spec.pairs],
                                spec.pair_knots, ptabs, support, config)
         if cfg.dispersion:
-            model.dispersion, model._mean = fit_dispersion(model, val), None  # the mean model carries it too
+            model.dispersion, model._mean = fit_dispersion(model, val, cfg.dispersion_confidence), None  # the mean model carries it too
         seconds["total"] = time.perf_counter() - t0
     finally:
         torch.set_num_threads(threads)

@@ -613,22 +613,58 @@ def test_ece_of_counts_is_ece_on_the_trials_and_the_null_floor_behaves():
         ece_null(r, np.zeros(12, int), 0.0)
 
 
+def _plan_trials(plans: dict, per_path: int = 3):
+    """Trials of ``plans`` (path id -> cells), ``per_path`` each, all successes."""
+    from training.shards import Trials
+
+    ids = np.repeat(sorted(plans), per_path)
+    cells = [np.asarray(plans[int(i)]["cells"], dtype=np.int64) for i in ids]
+    return Trials(job=np.arange(len(ids)), path_id=ids.astype(np.int64), seed=np.arange(len(ids)),
+                  fail=np.full(len(ids), -1), reason=np.array([""] * len(ids)),
+                  length=np.array([len(c) for c in cells]), cells=np.concatenate(cells),
+                  features=np.zeros((sum(len(c) for c in cells), 6)))
+
+
 def test_held_out_paths_that_repeat_a_training_path_are_not_held_out():
     """Held out means paths the model never trained on: an eval path with the cells of a
     training path is scored neither way; its trials are in no mask."""
-    from types import SimpleNamespace
-
     from training.fit_risk import repeated_paths, split_trials
 
     a, b, c, d = ([[0, 0, 0], [0, 0, i]] for i in range(1, 5))
     plans = {0: {"split": "eval", "cells": a}, 1: {"split": "eval", "cells": c}, 2: {"split": "eval", "cells": a},
              3: {"split": "train", "cells": b}, 4: {"split": "train", "cells": c}, 5: {"split": "train", "cells": d}}
     assert repeated_paths(plans) == {1}
-    trials = SimpleNamespace(path_id=np.repeat(np.arange(6), 3))
+    trials = _plan_trials(plans)
     tr, va, ev = split_trials(trials, plans, seed=0, val_fraction=0.34)
     assert sorted(set(trials.path_id[ev].tolist())) == [0, 2]  # a repeat within the eval paths stays
     assert not (tr | va | ev)[trials.path_id == 1].any()
     assert sorted(set(trials.path_id[tr | va].tolist())) == [3, 4, 5] and not (tr & va).any()
     plans[0]["cells"] = plans[2]["cells"] = b
     with pytest.raises(ValueError, match="every held-out path repeats a training path"):
-        split_trials(trials, plans, seed=0, val_fraction=0.34)
+        split_trials(_plan_trials(plans), plans, seed=0, val_fraction=0.34)
+
+
+def test_validation_is_split_by_route_not_by_path_id():
+    """Two path ids that drew one route are one unit: never one on each side of the
+    train / validation split (main's split by path id put 36 of 128 validation paths on a
+    route it also fitted); the validation routes fill the requested share of training paths."""
+    from training.fit_risk import route_ids, split_trials
+
+    routes = [[[0, 0, 0], [0, 0, i]] for i in range(1, 11)]
+    plans = {0: {"split": "eval", "cells": [[0, 0, 0], [0, 1, 0]]}}
+    for pid in range(1, 21):  # 20 training path ids on 10 routes: each route drawn twice
+        plans[pid] = {"split": "train", "cells": routes[(pid * 7) % 10]}
+    trials = _plan_trials(plans)
+    r = route_ids(trials)
+    assert len(set(r[trials.path_id > 0].tolist())) == 10
+    for pid in range(1, 21):  # the route id is the smallest path id of the route
+        twin = min(q for q in range(1, 21) if plans[q]["cells"] == plans[pid]["cells"])
+        assert set(r[trials.path_id == pid].tolist()) == {twin}
+    for seed in range(5):
+        tr, va, _ = split_trials(trials, plans, seed=seed, val_fraction=0.2)
+        assert not set(r[tr].tolist()) & set(r[va].tolist())
+        assert len(set(trials.path_id[va].tolist())) == 4  # 2 routes of 2 path ids: 20% of 20 paths
+    assert [split_trials(trials, plans, 3, 0.2)[1].tolist()] == [split_trials(trials, plans, 3, 0.2)[1].tolist()]
+    plans = {0: plans[0], 1: plans[1], 2: {"split": "train", "cells": plans[1]["cells"]}}
+    with pytest.raises(ValueError, match="two distinct training routes"):
+        split_trials(_plan_trials(plans), plans, seed=0, val_fraction=0.2)

@@ -18,7 +18,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -115,6 +115,13 @@ class ModelConfig:
     """``pairs``: knots per pair axis (the distinct lattice values when there are as few)."""
     smooth: float = 0.001
     """``pairs``: roughness penalty on the tables' knot hazards."""
+    dispersion_confidence: float | None = None
+    """``pairs``: the path over-dispersion phi that widens the intervals is the upper end of
+    its profile-likelihood interval at this confidence (:func:`risk.decomposed_fit.fit_dispersion`);
+    None (this default) takes its maximum-likelihood value. With few trials per validation
+    route phi is poorly determined (main job: MLE 0.006, 90% interval [0, 0.068]), and the
+    MLE's intervals are too narrow where the features miss something; ``configs/fit_risk.yaml``
+    sets 0.9."""
     stop: bool = False
     """Add the stop element (``risk.features.STOP``: 1 at a path's last state, where the UAV
     brakes to rest and hovers until settled; the paper's features cannot tell that state
@@ -143,7 +150,7 @@ class ModelConfig:
 
         return DecomposedFitConfig(members=self.members, pairs=self.pairs, max_pairs=self.max_pairs,
                                    min_gain=self.min_gain, min_z=self.min_z, pair_knots=self.pair_knots, smooth=self.smooth,
-                                   seed=seed)
+                                   dispersion_confidence=self.dispersion_confidence, seed=seed)
 
     def validate(self) -> None:
         if self.kind not in INTERACTIONS:
@@ -159,6 +166,9 @@ class ModelConfig:
                                 f"model.smooth >= 0; got {self.max_pairs}, {self.pair_knots}, {self.min_gain}, "
                                 f"{self.smooth}")
         C.check_at_most(self.pair_knots, 64, "model.pair_knots")
+        if self.dispersion_confidence is not None and not 0 < self.dispersion_confidence < 1:
+            raise C.ConfigError("model.dispersion_confidence must be in (0, 1) or null (the maximum-likelihood phi), "
+                                f"got {C.short_repr(self.dispersion_confidence)}")
         if not 0 < self.val_fraction < 1:
             raise C.ConfigError(f"model.val_fraction must be in (0, 1), got {self.val_fraction}")
         for k in ("hidden", "max_epochs", "patience", "batch_size"):
@@ -192,9 +202,28 @@ class FitConfig:
     """Model settings."""
     causes: dict[str, list[str]] = field(default_factory=lambda: {k: list(v) for k, v in DEFAULT_CAUSES.items()})
     """Failure reason -> elements it points to (others: any element)."""
+    extra_train: list[CollectConfig] = field(default_factory=list)
+    """Further collections whose paths only train (each ``train_paths`` x ``train_trials`` in
+    its own ``scene``, ``eval_paths: 0``, its own ``out``): their routes join the fitting and
+    validation sets (split by route as ``collect``'s are), never the held-out evaluation,
+    which stays on ``collect``'s scene. For elements that one scene cannot tell apart
+    (``configs/fit_risk.yaml``: the staircase with the carrier's camera boom at another
+    extension, docs/learned-risk.md). Empty (this default): ``collect`` alone."""
 
     def validate(self) -> None:
         C.check_seed(self.seed)  # numpy's split and torch.manual_seed
+        outs = [resolve(self.collect.out)]
+        for i, ec in enumerate(self.extra_train):
+            if ec.eval_paths != 0:
+                raise C.ConfigError(f"extra_train[{i}].eval_paths must be 0 (its paths only train; held-out paths "
+                                    f"are collect's), got {ec.eval_paths}")
+            if ec.train_paths < 2:
+                raise C.ConfigError(f"extra_train[{i}].train_paths must be >= 2 (split into fitting and validation "
+                                    f"routes), got {ec.train_paths}")
+            if resolve(ec.out) in outs:
+                raise C.ConfigError(f"extra_train[{i}].out ({ec.out}) is the folder of another collection of this "
+                                    "run: give each collection its own")
+            outs.append(resolve(ec.out))
         if not isinstance(self.causes, dict):
             raise C.ConfigError("causes must map failure reasons to lists of element names")
         known = self.feature_names
@@ -232,12 +261,14 @@ class FitConfig:
             out = {r: [*els, TETHER_BEND] if any(e in tether for e in els) else els for r, els in out.items()}
         return out
 
-    def scene_context(self):
-        """The training scene's :class:`risk.FeatureContext` when the rows need it (a
-        ``tether_bend`` column), else None (the trial records' features suffice)."""
+    def scene_context(self, collect: CollectConfig | None = None):
+        """The :class:`risk.FeatureContext` of ``collect``'s scene (default: the main
+        collection's) when the rows need it (a ``tether_bend`` column), else None (the trial
+        records' features suffice)."""
         if TETHER_BEND not in self.feature_names:
             return None
-        return scene_context(self.collect.scene, self.collect.physics)
+        c = collect or self.collect
+        return scene_context(c.scene, c.physics)
 
 
 def input_rows(names: tuple[str, ...], ctx=None):
@@ -256,12 +287,27 @@ def trial_batch(trials: Trials, causes: dict, names: tuple[str, ...] = tuple(ris
     set (``causes``: reason -> element names among ``names``). ``transform(features, cells)``
     maps a trial's (n, 6) feature rows and (n, ndim) cells to the (n, len(names)) rows of
     another element set (e.g. with an extra traverse feature); None keeps the paper's six."""
+    return batch_of([(trials, transform)], causes, names)
+
+
+def batch_of(parts: list[tuple], causes: dict, names: tuple[str, ...] = tuple(risk.FEATURE_NAMES)) -> TrialBatch:
+    """One :class:`TrialBatch` of several ``(trials, transform)`` parts in order (each part's
+    rows made as :func:`trial_batch` makes them, e.g. in its own scene): trials of several
+    collections in one fit. A ``transform`` that is a FeatureContext or None is turned into
+    the rows of ``names`` in that scene (:func:`input_rows`)."""
     col = {n: i for i, n in enumerate(names)}
-    feats = [trials.trial_features(t) for t in range(len(trials))]
-    if transform is not None:
-        feats = [transform(f, trials.trial_cells(t)) for t, f in enumerate(feats)]
-    fails = [None if f < 0 else int(f) for f in trials.fail]
-    cs = [[col[e] for e in causes[r]] if r in causes else None for r in trials.reason]
+    feats, fails, cs = [], [], []
+    for trials, transform in parts:
+        if transform is not None and not callable(transform):
+            transform = input_rows(names, transform)
+        elif transform is None and tuple(names) != tuple(risk.FEATURE_NAMES):
+            transform = input_rows(names, None)
+        f = [trials.trial_features(t) for t in range(len(trials))]
+        if transform is not None:
+            f = [transform(x, trials.trial_cells(t)) for t, x in enumerate(f)]
+        feats += f
+        fails += [None if x < 0 else int(x) for x in trials.fail]
+        cs += [[col[e] for e in causes[r]] if r in causes else None for r in trials.reason]
     return TrialBatch.from_trials(feats, fails, cs, n_features=len(names))
 
 
@@ -302,27 +348,155 @@ def repeated_paths(plans: dict[int, dict]) -> set[int]:
     return {int(i) for i, p in plans.items() if p["split"] == "eval" and tuple(map(tuple, p["cells"])) in train}
 
 
+def route_ids(trials: Trials) -> np.ndarray:
+    """(N,) the route of each trial: the smallest path id among the trials whose commanded
+    cells are the same sequence. Path ids are draws, not routes: the plan's families draw
+    independently and often draw one route twice (the ``planner`` and ``shortest`` families
+    most), so a route, not a path id, is the unit that is seen or unseen."""
+    first: dict[bytes, int] = {}
+    out = np.empty(len(trials), dtype=np.int64)
+    o = trials.offsets
+    for t in np.argsort(trials.path_id, kind="stable"):
+        key = np.ascontiguousarray(trials.cells[o[t]:o[t + 1]], dtype=np.int64).tobytes()
+        out[t] = first.setdefault(key, int(trials.path_id[t]))
+    return out
+
+
+def _val_routes(routes: np.ndarray, path_ids: np.ndarray, rng: np.random.Generator, val_fraction: float) -> set[int]:
+    """Validation routes among training trials of ``routes`` / ``path_ids``: routes in a
+    ``rng`` order, taken until they hold ``val_fraction`` of the training paths (at least
+    one route, and at least one left to fit)."""
+    uniq = np.unique(routes)
+    if len(uniq) < 2:
+        raise ValueError("need at least two distinct training routes (collect.train_paths) to split "
+                         "train/validation")
+    paths_of = {int(r): len(np.unique(path_ids[routes == r])) for r in uniq}
+    want = max(1, int(round(val_fraction * len(np.unique(path_ids)))))
+    val, have = set(), 0
+    for r in rng.permutation(uniq):
+        if have >= want or len(val) == len(uniq) - 1:
+            break
+        val.add(int(r))
+        have += paths_of[int(r)]
+    return val
+
+
 def split_trials(trials: Trials, plans: dict[int, dict], seed: int, val_fraction: float):
     """Boolean trial masks (train, validation, held-out eval): the plan's eval paths are
     held out, except those that repeat a training path (:func:`repeated_paths`: scored
     neither way, since held out means paths the model never trained on); the training paths
-    are split by path (never by trial) into fitting and early-stopping paths, the
-    validation share drawn with ``seed``."""
+    are split by route (:func:`route_ids`; never by trial, nor by path id, which would put
+    trials of one route on both sides) into fitting and early-stopping routes, the routes
+    drawn in a ``seed`` order until they hold ``val_fraction`` of the training paths."""
     split = np.array([plans[int(p)]["split"] for p in trials.path_id])
-    rng = np.random.default_rng(seed)
-    train_ids = np.array(sorted({int(p) for p, s in zip(trials.path_id, split) if s == "train"}))
-    if len(train_ids) < 2:
+    is_tr = split == "train"
+    if len(np.unique(trials.path_id[is_tr])) < 2:
         raise ValueError("need at least two training paths (collect.train_paths) to split train/validation")
-    n_val = max(1, int(round(val_fraction * len(train_ids))))
-    val_ids = set(rng.choice(train_ids, n_val, replace=False).tolist())
-    is_val = np.array([int(p) in val_ids for p in trials.path_id]) & (split == "train")
+    routes = route_ids(trials)
+    val = _val_routes(routes[is_tr], trials.path_id[is_tr], np.random.default_rng(seed), val_fraction)
+    is_val = is_tr & np.isin(routes, sorted(val))
     if not (split == "eval").any():
         raise ValueError("no held-out paths: set collect.eval_paths >= 1")
     is_eval = (split == "eval") & ~np.isin(trials.path_id, sorted(repeated_paths(plans)))
     if not is_eval.any():
         raise ValueError("every held-out path repeats a training path, so none is held out: "
                          "set collect.eval_paths higher or collect.seed to another draw")
-    return (split == "train") & ~is_val, is_val, is_eval
+    return is_tr & ~is_val, is_val, is_eval
+
+
+EXTRA_ID_BASE = 10_000_000
+"""Path ids of the ``k``-th extra training collection (``extra_train``, from 1) are offset by
+``k * EXTRA_ID_BASE`` in a fit, so that they meet neither the main collection's nor
+refine.py's (from :data:`training.refine.PATH_ID_BASE`, 1,000,000)."""
+
+
+@dataclass
+class FitSplit:
+    """The trials a fit reads, as batches: ``train`` / ``val`` with their route of each
+    trial (``train_groups`` / ``val_groups``: the bootstrap and z-test unit), and ``eval``,
+    the held-out trials of the main collection (``eval_trials``, their path ids in
+    ``eval_trials.path_id``). ``train_trials`` are the fitting trials of every collection
+    (path ids offset, :data:`EXTRA_ID_BASE`), for histograms."""
+
+    train: TrialBatch
+    train_groups: np.ndarray
+    val: TrialBatch
+    val_groups: np.ndarray
+    eval: TrialBatch
+    eval_trials: Trials
+    masks: tuple
+    counts: dict
+
+
+def _cells_key(trials: Trials, t: int) -> bytes:
+    return np.ascontiguousarray(trials.trial_cells(t), dtype=np.int64).tobytes()
+
+
+def _offset(trials: Trials, k: int) -> Trials:
+    return replace(trials, path_id=trials.path_id + k * EXTRA_ID_BASE)
+
+
+def fit_split(cfg: FitConfig, trials: Trials, plans: dict[int, dict], extras: list[Trials] | None = None,
+              added: Trials | None = None) -> FitSplit:
+    """The batches of a fit of ``cfg``: ``trials`` / ``plans`` of ``collect`` split by
+    :func:`split_trials`; each of ``extras`` (the trials of ``cfg.extra_train``, in order:
+    :func:`extra_trials`) split into fitting and validation routes the same way (its own
+    draw from ``seed``), its rows made in its own scene; ``added`` (refine.py's trials, in
+    ``collect``'s scene, path ids of their own) joins the fitting trials only."""
+    extras = list(extras or [])
+    if len(extras) != len(cfg.extra_train):
+        raise ValueError(f"extra_train names {len(cfg.extra_train)} collections, got trials of {len(extras)}")
+    names, causes = cfg.feature_names, cfg.element_causes()
+    masks = split_trials(trials, plans, cfg.seed, cfg.model.val_fraction)
+    if extras:  # held out means never trained on, in any scene: an eval path on an extra route is not
+        seen = {_cells_key(e, t) for e in extras for t in range(len(e))}
+        rep = np.array([_cells_key(trials, t) in seen for t in range(len(trials))])
+        if (masks[2] & ~rep).sum() == 0:
+            raise ValueError("every held-out path repeats a route of extra_train: none is held out")
+        dropped = len(np.unique(trials.path_id[masks[2] & rep]))
+        masks = (masks[0], masks[1], masks[2] & ~rep)
+    else:
+        dropped = 0
+    routes = route_ids(trials)
+    tr_parts, va_parts = [(trials.select(masks[0]), cfg.scene_context())], [(trials.select(masks[1]), cfg.scene_context())]
+    tr_groups, va_groups = [routes[masks[0]]], [routes[masks[1]]]
+    counts = {"main": {"train": int(masks[0].sum()), "val": int(masks[1].sum())},
+              "eval_paths_on_extra_routes": dropped}
+    if added is not None and len(added):  # one route id over both: a refine route may be a training route
+        both = route_ids(Trials.concat([trials.select(masks[0]), added]))
+        tr_parts.append((added, cfg.scene_context()))
+        tr_groups = [both]
+    for k, (ec, et) in enumerate(zip(cfg.extra_train, extras), start=1):
+        et = _offset(et, k)
+        r = route_ids(et)
+        val = _val_routes(r, et.path_id, np.random.default_rng([cfg.seed, k]), cfg.model.val_fraction)
+        is_val = np.isin(r, sorted(val))
+        ctx = cfg.scene_context(ec)
+        tr_parts.append((et.select(~is_val), ctx))
+        va_parts.append((et.select(is_val), ctx))
+        tr_groups.append(r[~is_val])
+        va_groups.append(r[is_val])
+        counts[ec.scene] = {"train": int((~is_val).sum()), "val": int(is_val.sum())}
+    ev = trials.select(masks[2])
+    return FitSplit(batch_of(tr_parts, causes, names), np.concatenate(tr_groups), batch_of(va_parts, causes, names),
+                    np.concatenate(va_groups), trial_batch(ev, causes, names, input_rows(names, cfg.scene_context())),
+                    ev, masks, counts)
+
+
+def extra_trials(cfg: FitConfig, who: str = "extra_train") -> list[Trials]:
+    """The finished trials of each of ``cfg.extra_train`` (ValueError naming the folder when
+    one is missing or incomplete, and the command that makes it)."""
+    out = []
+    for i, ec in enumerate(cfg.extra_train):
+        folder = resolve(ec.out)
+        plan = ShardPlan.load(folder)
+        have = len(list(folder.glob("shard_*.npz"))) if plan is not None else 0
+        if plan is None or have < len(plan):
+            raise ValueError(f"{who}[{i}]: the trials of {ec.scene} in {folder} are "
+                             + ("missing" if plan is None else f"incomplete ({have} of {len(plan)} shards)")
+                             + ": make them with `python training/fit_risk.py` on this config (it resumes)")
+        out.append(load_trials(folder)[0])
+    return out
 
 
 def _default_curve_risk(batch: TrialBatch) -> np.ndarray:
@@ -358,6 +532,12 @@ def main(cfg: FitConfig, out: str | Path | None = None, progress: bool = True) -
             atomic.write_text(out_dir / "config.yaml", yaml.safe_dump(C.to_dict(cfg), sort_keys=False))
             collect_into(trial_dir, cc, pool, resume=True, progress=progress)
         pool.close()  # the fit needs no simulator workers (a second close is a no-op)
+        for i, ec in enumerate(cfg.extra_train):  # each in its own scene, on collect's workers
+            ec = replace(ec, workers=cc.workers, backend=cc.backend, address=cc.address)
+            check_scene(ec.scene, ec.physics)
+            with executor(ec.scene, ec.workers, ec.physics, ec.backend, ec.address) as ex, \
+                    hold_folder(ec, f"extra_train[{i}].out") as d:
+                collect_into(d, ec, ex, resume=True, progress=progress)
         return _fit(cfg, out_dir, trial_dir, t0, time.perf_counter() - t0)
 
 
@@ -366,14 +546,11 @@ def _fit(cfg: FitConfig, out_dir: Path, trial_dir: Path, t0: float, t_collect: f
     trials, metas = load_trials(trial_dir)
     plans = load_plans(trial_dir)
 
-    is_train, is_val, is_eval = split_trials(trials, plans, cfg.seed, cfg.model.val_fraction)
-    train_ids = np.unique(trials.path_id[is_train | is_val])
-    n_val = len(np.unique(trials.path_id[is_val]))
-
+    fs = fit_split(cfg, trials, plans, extra_trials(cfg))
+    is_train, is_val, is_eval = fs.masks
+    train_b, val_b, eval_b = fs.train, fs.val, fs.eval
     names = cfg.feature_names
     ctx = cfg.scene_context()
-    train_b, val_b, eval_b = (trial_batch(trials.select(m), cfg.element_causes(), names, input_rows(names, ctx))
-                              for m in (is_train, is_val, is_eval))
     torch.set_num_threads(max(1, os.cpu_count() or 1))
     t1 = time.perf_counter()
     model_cfg = {
@@ -390,8 +567,7 @@ def _fit(cfg: FitConfig, out_dir: Path, trial_dir: Path, t0: float, t_collect: f
     if kind == "pairs":
         from risk.decomposed_fit import fit_decomposed, path_set
 
-        dfit = fit_decomposed(path_set(train_b, trials.path_id[is_train]), path_set(val_b, trials.path_id[is_val]),
-                              names, cfg.model.decomposed(cfg.seed), config=model_cfg, progress=LOGGER.info)
+        dfit = fit_decomposed(path_set(train_b, fs.train_groups), path_set(val_b, fs.val_groups), names, cfg.model.decomposed(cfg.seed), config=model_cfg, progress=LOGGER.info)
         model, train_nll, val_nll, epochs = dfit.model, None, dfit.val_nll, None
         extra = {"pairs": list(model.pair_names), "members": model.members, "dispersion": model.dispersion, "pair_ranking": dfit.ranking,
                  "pair_selection": dfit.selection, "curves_val_nll": dfit.curves_val_nll,
@@ -450,9 +626,11 @@ def _fit(cfg: FitConfig, out_dir: Path, trial_dir: Path, t0: float, t_collect: f
         "val_nll": val_nll,
         "epochs": epochs,
         **extra,
-        "trials": {"train": int(is_train.sum()), "val": int(is_val.sum()), "eval": int(is_eval.sum())},
-        "paths": {"train": int(len(train_ids) - n_val), "val": n_val, "eval": len(paths),
-                  "eval_repeating_training": len(repeated_paths(plans))},
+        "trials": {"train": int(len(fs.train_groups)), "val": int(len(fs.val_groups)), "eval": int(is_eval.sum())},
+        "trials_by_collection": fs.counts,
+        "routes": {"train": len(np.unique(fs.train_groups)), "val": len(np.unique(fs.val_groups))},
+        "paths": {"train": len(np.unique(trials.path_id[is_train])), "val": len(np.unique(trials.path_id[is_val])),
+                  "eval": len(paths), "eval_repeating_training": len(repeated_paths(plans))},
         "failure_reasons": {r: int((trials.reason == r).sum()) for r in sorted(set(trials.reason)) if r},
         "seconds": {"collect": t_collect, "fit": t_fit, "compare": t_compare, "total": time.perf_counter() - t0},
         "held_out_paths": paths,

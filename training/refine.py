@@ -180,18 +180,14 @@ def refine_seeds(seed: int, path_id: int, n: int, forbidden: set[int]) -> list[i
 
 
 def refit(fit_cfg, base: Trials, plans: dict[int, dict], extra: list[Trials], model_config: dict):
-    """The model's fit (its settings and seed) on its own training trials plus ``extra``
-    (refine trials: training only); validation as fit_risk.py's. Returns the model."""
+    """The model's fit (its settings and seed) on its own training trials (its collection's
+    and its ``extra_train`` collections') plus ``extra`` (refine trials: training only);
+    validation as fit_risk.py's. Returns the model."""
     from risk.decomposed_fit import fit_decomposed, path_set
-    from training.fit_risk import input_rows, split_trials, trial_batch
+    from training.fit_risk import extra_trials, fit_split
 
-    is_train, is_val, _ = split_trials(base, plans, fit_cfg.seed, fit_cfg.model.val_fraction)
-    train = Trials.concat([base.select(is_train), *extra])
-    val = base.select(is_val)
-    names = fit_cfg.feature_names
-    ctx = fit_cfg.scene_context()
-    tb, vb = (trial_batch(t, fit_cfg.element_causes(), names, input_rows(names, ctx)) for t in (train, val))
-    fit = fit_decomposed(path_set(tb, train.path_id), path_set(vb, val.path_id), names,
+    fs = fit_split(fit_cfg, base, plans, extra_trials(fit_cfg, "fit_run"), Trials.concat(extra) if extra else None)
+    fit = fit_decomposed(path_set(fs.train, fs.train_groups), path_set(fs.val, fs.val_groups), fit_cfg.feature_names,
                          fit_cfg.model.decomposed(fit_cfg.seed), config=model_config, progress=LOGGER.info)
     return fit.model
 
