@@ -40,6 +40,28 @@ def route_outcome_nll(model, batch, groups) -> dict[int, float]:
     return out
 
 
+def choose(per_route: dict[str, dict[int, float]], trials: int, rule: str = "1se") -> tuple[str, str, dict]:
+    """``(best, chosen, figures)`` of runs in order (``per_route``: run -> route -> NLL, every
+    run over the same routes; ``trials`` the trials they hold): the run of least total NLL,
+    the run the rule picks (``min``: the best; ``1se``: the last run whose NLL is within one
+    standard error of the best's, the difference's spread over routes), and per run its NLL
+    per trial, the difference to the best and that difference's standard error."""
+    if rule not in ("min", "1se"):
+        raise ValueError(f"rule must be 'min' or '1se', got {rule!r}")
+    routes = sorted(next(iter(per_route.values())))
+    if any(sorted(v) != routes for v in per_route.values()):
+        raise ValueError("the runs were scored on different validation routes")
+    total = {r: sum(v.values()) / trials for r, v in per_route.items()}
+    best = min(total, key=total.get)
+    figures = {}
+    for run, v in per_route.items():
+        d = np.array([v[g] - per_route[best][g] for g in routes])
+        se = float(np.sqrt(len(d)) * d.std(ddof=1) / trials) if len(d) > 1 else 0.0
+        figures[run] = {"outcome_nll": total[run], "minus_best": float(d.sum() / trials), "se": se}
+    within = [r for r in per_route if figures[r]["minus_best"] <= figures[r]["se"]]
+    return best, (best if rule == "min" else within[-1]), figures
+
+
 def main(argv: list[str] | None = None) -> dict:
     from risk.learned import load_model
     from training import config as C
@@ -71,16 +93,9 @@ def main(argv: list[str] | None = None) -> dict:
         m = json.loads((d / "metrics.json").read_text())
         rows.append({"run": run, "val_nll": m["val_nll"], "trials": int(len(fs.val_groups)),
                      "routes": len(per_route[run])})
-    n = rows[0]["trials"]
-    outcome = {r: sum(v.values()) / n for r, v in per_route.items()}
-    best = min(outcome, key=outcome.get)
-    routes = sorted(per_route[best])
+    best, chosen, figures = choose(per_route, rows[0]["trials"], a.rule)
     for r in rows:
-        d = np.array([per_route[r["run"]][g] - per_route[best][g] for g in routes])
-        se = float(np.sqrt(len(d)) * d.std(ddof=1) / n) if len(d) > 1 else 0.0
-        r |= {"outcome_nll": outcome[r["run"]], "minus_best": float(d.sum() / n), "se": se}
-    within = [r["run"] for r in rows if r["minus_best"] <= r["se"]]
-    chosen = best if a.rule == "min" else within[-1]
+        r |= figures[r["run"]]
     out = {"rule": a.rule, "best": best, "chosen": chosen, "runs": rows}
     print(json.dumps(out))
     return out

@@ -204,6 +204,9 @@ def score_planned(m, variant, names, model_file, files) -> list[dict]:
 def main(argv: list[str] | None = None) -> dict:
     a = parse(argv)
     cfg = C.load_section(FitConfig, resolve(a.config), "fit", {})
+    if cfg.extra_train:
+        raise ValueError(f"{a.config} trains on extra_train collections too; this probe refits on collect's trials "
+                         "alone (the single-scene default it was written for, commit 61becdf's parent)")
     folder = resolve(cfg.collect.out)
     trials, _ = load_trials(folder)
     is_train, is_val, is_eval = split_trials(trials, load_plans(folder), cfg.seed, cfg.model.val_fraction)

@@ -158,3 +158,47 @@ def test_dispersion_bound_is_the_upper_end_of_phis_interval():
         DecomposedFitConfig(dispersion_confidence=1.0).validate()
     with pytest.raises(C.ConfigError, match="model.dispersion_confidence must be in"):
         C.load(FitConfig, None, {"model": {"dispersion_confidence": 0.0}})
+
+
+def _setting_choice():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("setting_choice", ROOT / "studies" / "setting_choice.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_one_standard_error_rule_picks_the_most_regularised_run_within_noise():
+    sc = _setting_choice()
+    rng = np.random.default_rng(0)
+    base = rng.uniform(5, 10, 40)
+    per_route = {"light": dict(enumerate(base)),
+                 "medium": dict(enumerate(base + np.where(np.arange(40) % 2, -0.98, 1.02))),  # a noisy tie
+                 "heavy": dict(enumerate(base + 3.0))}                        # clearly worse
+    best, chosen, fig = sc.choose(per_route, trials=200)
+    assert best == "light" and fig["light"]["minus_best"] == 0
+    assert chosen == "medium" and fig["medium"]["minus_best"] <= fig["medium"]["se"]
+    assert fig["heavy"]["minus_best"] == pytest.approx(3.0 * 40 / 200) and fig["heavy"]["minus_best"] > fig["heavy"]["se"]
+    assert sc.choose(per_route, 200, "min")[1] == "light"
+    with pytest.raises(ValueError, match="different validation routes"):
+        sc.choose({"a": {0: 1.0}, "b": {1: 1.0}}, 10)
+
+
+def test_outcome_nll_is_the_generic_likelihood_of_each_trial():
+    """A failure at state j costs the hazards before it and -log(1 - exp(-H_j)); a success
+    all of its hazards; summed per group."""
+    import torch
+
+    sc = _setting_choice()
+
+    class Flat:  # hazard 0.1 per element, two elements: H = 0.2 per state
+        def hazards(self, rows):
+            return np.full((len(rows), 2), 0.1)
+
+    batch = type("B", (), {})()
+    batch.features = torch.zeros((2, 3, 1))
+    batch.full_mask = torch.tensor([[True, True, True], [True, True, False]])
+    batch.fail_index = torch.tensor([-1, 1])
+    got = sc.route_outcome_nll(Flat(), batch, np.array([7, 7]))
+    assert got == {7: pytest.approx(0.6 + 0.2 - np.log(1 - np.exp(-0.2)))}
