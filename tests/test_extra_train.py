@@ -31,10 +31,11 @@ def test_boom_scene_is_the_staircase_with_the_camera_moved():
         k: v for k, v in rb.items() if k != "name" and k != "scene"}
 
 
-def _occlusion_bend():
+def _study(name: str):
+    """A script of studies/ as a module (studies/ is not a package)."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("occlusion_bend", ROOT / "studies" / "occlusion_bend.py")
+    spec = importlib.util.spec_from_file_location(name, ROOT / "studies" / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -43,7 +44,7 @@ def _occlusion_bend():
 def test_boom_scene_separates_occlusion_from_the_bent_tether():
     """What the scene is for (studies/occlusion_bend.py): in the staircase an occluded state
     is a state with a bent tether; with the boom low, many occluded states have a straight one."""
-    study = _occlusion_bend()
+    study = _study("occlusion_bend")
     stair = study.occlusion_and_bend(str(DEFAULT), 45, 0)
     boom = study.occlusion_and_bend(str(BOOM), 45, 0)
     assert stair["occluded_bent"] > 0.9 and stair["corr_visibility_bend"] < -0.8
@@ -160,17 +161,8 @@ def test_dispersion_bound_is_the_upper_end_of_phis_interval():
         C.load(FitConfig, None, {"model": {"dispersion_confidence": 0.0}})
 
 
-def _setting_choice():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("setting_choice", ROOT / "studies" / "setting_choice.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_one_standard_error_rule_picks_the_most_regularised_run_within_noise():
-    sc = _setting_choice()
+    sc = _study("setting_choice")
     rng = np.random.default_rng(0)
     base = rng.uniform(5, 10, 40)
     per_route = {"light": dict(enumerate(base)),
@@ -190,7 +182,7 @@ def test_outcome_nll_is_the_generic_likelihood_of_each_trial():
     all of its hazards; summed per group."""
     import torch
 
-    sc = _setting_choice()
+    sc = _study("setting_choice")
 
     class Flat:  # hazard 0.1 per element, two elements: H = 0.2 per state
         def hazards(self, rows):
