@@ -458,13 +458,14 @@ def fit_split(cfg: FitConfig, trials: Trials, plans: dict[int, dict], extras: li
     else:
         dropped = 0
     routes = route_ids(trials)
-    tr_parts, va_parts = [(trials.select(masks[0]), cfg.scene_context())], [(trials.select(masks[1]), cfg.scene_context())]
+    ctx0 = cfg.scene_context()  # built once: a scene context loads the scene
+    tr_parts, va_parts = [(trials.select(masks[0]), ctx0)], [(trials.select(masks[1]), ctx0)]
     tr_groups, va_groups = [routes[masks[0]]], [routes[masks[1]]]
     counts = {"main": {"train": int(masks[0].sum()), "val": int(masks[1].sum())},
               "eval_paths_on_extra_routes": dropped}
     if added is not None and len(added):  # one route id over both: a refine route may be a training route
         both = route_ids(Trials.concat([trials.select(masks[0]), added]))
-        tr_parts.append((added, cfg.scene_context()))
+        tr_parts.append((added, ctx0))
         tr_groups = [both]
     for k, (ec, et) in enumerate(zip(cfg.extra_train, extras), start=1):
         et = _offset(et, k)
@@ -479,7 +480,7 @@ def fit_split(cfg: FitConfig, trials: Trials, plans: dict[int, dict], extras: li
         counts[ec.scene] = {"train": int((~is_val).sum()), "val": int(is_val.sum())}
     ev = trials.select(masks[2])
     return FitSplit(batch_of(tr_parts, causes, names), np.concatenate(tr_groups), batch_of(va_parts, causes, names),
-                    np.concatenate(va_groups), trial_batch(ev, causes, names, input_rows(names, cfg.scene_context())),
+                    np.concatenate(va_groups), batch_of([(ev, ctx0)], causes, names),
                     ev, masks, counts)
 
 
